@@ -1,0 +1,64 @@
+"""Input augmentation of the reference SARNN, batched on tensors (inputs only; targets stay clean)."""
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+
+@dataclass
+class AugmentationConfig:
+    """Random input perturbations applied during training only.
+
+    Args:
+        enable: apply any augmentation at all.
+        brightness: images are scaled by a factor drawn from [1 - brightness, 1 + brightness].
+        contrast: range of the contrast factor (blend with the image mean).
+        saturation: range of the saturation factor (blend with the grey image).
+        pixel_noise_std: std of Gaussian pixel noise, on the [0, 1] image scale.
+        erasing_prob: probability that a random rectangle of a frame is replaced by noise.
+        state_noise_std: std of Gaussian noise on the normalised state input (LeRobot's MIN_MAX maps the
+            data range to [-1, 1], so the reference's 0.1 on a [0, 1] range is 0.2 here).
+    """
+
+    enable: bool = True
+    brightness: float = 0.4
+    contrast: tuple[float, float] = (0.6, 1.4)
+    saturation: tuple[float, float] = (0.6, 1.4)
+    pixel_noise_std: float = 0.02
+    erasing_prob: float = 0.3
+    state_noise_std: float = 0.2
+
+
+def _uniform(n: int, low: float, high: float, like: Tensor) -> Tensor:
+    return torch.empty(n, 1, 1, 1, device=like.device, dtype=like.dtype).uniform_(low, high)
+
+
+def augment_images(images: Tensor, cfg: AugmentationConfig) -> Tensor:
+    """Colour jitter, pixel noise and random erasing of a batch of frames (N, 3, H, W) in [0, 1]."""
+    n, _, height, width = images.shape
+    x = images * _uniform(n, 1 - cfg.brightness, 1 + cfg.brightness, images)
+    mean = x.mean(dim=(1, 2, 3), keepdim=True)
+    x = mean + (x - mean) * _uniform(n, *cfg.contrast, images)
+    grey = x.mean(dim=1, keepdim=True)
+    x = grey + (x - grey) * _uniform(n, *cfg.saturation, images)
+    x = x + torch.randn_like(x) * cfg.pixel_noise_std
+    if cfg.erasing_prob > 0:
+        # One rectangle per erased frame, 2-20 % of the area, filled with uniform noise.
+        area = torch.empty(n, device=x.device).uniform_(0.02, 0.2) * height * width
+        aspect = torch.empty(n, device=x.device).uniform_(0.3, 3.3)
+        h = (area * aspect).sqrt().clamp(1, height)
+        w = (area / aspect).sqrt().clamp(1, width)
+        top = torch.rand(n, device=x.device) * (height - h)
+        left = torch.rand(n, device=x.device) * (width - w)
+        rows = torch.arange(height, device=x.device).view(1, height, 1)
+        cols = torch.arange(width, device=x.device).view(1, 1, width)
+        inside = (
+            (rows >= top.view(n, 1, 1))
+            & (rows < (top + h).view(n, 1, 1))
+            & (cols >= left.view(n, 1, 1))
+            & (cols < (left + w).view(n, 1, 1))
+        )
+        erase = (torch.rand(n, device=x.device) < cfg.erasing_prob).view(n, 1, 1) & inside
+        x = torch.where(erase.unsqueeze(1), torch.rand_like(x), x)
+    return x.clamp(0.0, 1.0)

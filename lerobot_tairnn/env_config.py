@@ -1,0 +1,73 @@
+"""LeRobot env type `forceps`: lets `lerobot-train` / `lerobot-eval` build the gym_forceps envs."""
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
+
+# Time limits of the registered gym ids; kept here so `max_episode_steps` follows `--env.task`.
+EPISODE_STEPS_BY_TASK = {"ForcepsApproach-v0": 100, "ForcepsPickPlace-v0": 250}
+STATE_DIM = 7  # tool-tip position (m, robot base frame) + unit quaternion (w, x, y, z)
+
+
+@EnvConfig.register_subclass("forceps")
+@dataclass
+class ForcepsEnvConfig(EnvConfig):
+    """The MuJoCo forceps scene of `gym_forceps`, seen through a fixed endoscope.
+
+    Args:
+        task: gym id inside the `gym_forceps` namespace: `ForcepsApproach-v0` (the paper's evaluation task,
+            100 steps) or `ForcepsPickPlace-v0` (the full approach, grasp, transport, place task).
+        fps: control rate in Hz; the paper's robot ran at about 18 Hz.
+        episode_length: time limit in control steps; None takes the task's own (100 or 250).
+        observation_height: endoscope image height in pixels (the paper uses 64).
+        observation_width: endoscope image width in pixels (the paper uses 64).
+        distractors: visual disturbances, "none", "paper" (tool shadow, glare, light variation) or
+            "strong" (adds moving lights, extra shadows, blood-like patches and distractor objects).
+        action_dim: 7 for the absolute next tool pose (the paper's action), 8 to add a gripper opening.
+    """
+
+    task: str | None = "ForcepsApproach-v0"
+    fps: int = 18
+    episode_length: int | None = None
+    observation_height: int = 64
+    observation_width: int = 64
+    distractors: str = "paper"
+    action_dim: int = 7
+    render_mode: str = "rgb_array"
+    features: dict[str, PolicyFeature] = field(default_factory=dict)
+    features_map: dict[str, str] = field(
+        default_factory=lambda: {ACTION: ACTION, "agent_pos": OBS_STATE, "pixels": OBS_IMAGE}
+    )
+
+    def __post_init__(self):
+        if self.task not in EPISODE_STEPS_BY_TASK:
+            raise ValueError(
+                f"--env.task={self.task!r} is not a forceps task; use one of {sorted(EPISODE_STEPS_BY_TASK)}."
+            )
+        if self.action_dim not in (7, 8):
+            raise ValueError(f"--env.action_dim must be 7 (pose) or 8 (pose + gripper), got {self.action_dim}.")
+        self.features = {
+            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(self.action_dim,)),
+            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,)),
+            "pixels": PolicyFeature(
+                type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
+            ),
+        }
+
+    @property
+    def max_episode_steps(self) -> int:
+        return self.episode_length or EPISODE_STEPS_BY_TASK[self.task]
+
+    @property
+    def gym_kwargs(self) -> dict:
+        return {
+            "obs_height": self.observation_height,
+            "obs_width": self.observation_width,
+            "fps": float(self.fps),
+            "distractors": self.distractors,
+            "action_dim": self.action_dim,
+            "render_mode": self.render_mode,
+            "max_episode_steps": self.max_episode_steps,
+        }

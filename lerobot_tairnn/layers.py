@@ -1,0 +1,246 @@
+"""Building blocks shared by SARNN and TAIRNN.
+
+Each block is a small `nn.Module` that knows nothing of LeRobot; the models in `predictive_rnn.py` read as a
+composition of them. Coordinates of attention points are always (x, y) = (column, row), normalised to
+[0, 1] over the feature map, as in the reference SARNN.
+"""
+
+import math
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor, nn
+
+# The reference SARNN uses LeakyReLU(0.3) after every layer.
+NEGATIVE_SLOPE = 0.3
+
+
+def conv_geometry(stride: int) -> tuple[int, int]:
+    """(kernel, padding) of an encoder layer: stride 1 is the reference 3x3 without padding (trims 2 pixels);
+    stride 2 is a 4x4 with padding 1 (halves the map exactly)."""
+    if stride == 1:
+        return 3, 0
+    if stride == 2:
+        return 4, 1
+    raise ValueError(f"encoder strides must be 1 or 2, got {stride}")
+
+
+def encoder_output_size(size: int, strides: tuple[int, ...]) -> int:
+    """Side of the feature map a `ConvEncoder` gives for an input of side `size`."""
+    for stride in strides:
+        kernel, padding = conv_geometry(stride)
+        size = (size + 2 * padding - kernel) // stride + 1
+    return size
+
+
+def decoder_output_size(size: int, strides: tuple[int, ...]) -> int:
+    """Side of the image an `ImageDecoder` mirroring `strides` reconstructs from a map of side `size`."""
+    for stride in reversed(strides):
+        kernel, padding = conv_geometry(stride)
+        size = (size - 1) * stride - 2 * padding + kernel
+    return size
+
+
+def xavier_init(module: nn.Module) -> None:
+    """The reference initialisation: xavier-uniform weights, orthogonal LSTM recurrences, zero biases."""
+    for m in module.modules():
+        if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d, nn.Linear)):
+            nn.init.xavier_uniform_(m.weight)
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+        elif isinstance(m, nn.LSTMCell):
+            nn.init.xavier_uniform_(m.weight_ih)
+            nn.init.orthogonal_(m.weight_hh)
+            nn.init.zeros_(m.bias_ih)
+            nn.init.zeros_(m.bias_hh)
+
+
+class ConvEncoder(nn.Module):
+    """Image (B, 3, H, W) -> feature map (B, out_channels, Hm, Wm) by Conv-LeakyReLU layers.
+
+    Used as the SARNN key-point encoder, the image encoder of both models, and the TAIRNN token encoder.
+    """
+
+    def __init__(self, hidden_channels: tuple[int, ...], out_channels: int, strides: tuple[int, ...]):
+        super().__init__()
+        if len(strides) != len(hidden_channels) + 1:
+            raise ValueError(
+                f"encoder_strides needs one entry per layer ({len(hidden_channels) + 1}), got {strides}"
+            )
+        layers: list[nn.Module] = []
+        channels = (3, *hidden_channels, out_channels)
+        for c_in, c_out, stride in zip(channels[:-1], channels[1:], strides, strict=True):
+            kernel, padding = conv_geometry(stride)
+            layers += [nn.Conv2d(c_in, c_out, kernel, stride, padding), nn.LeakyReLU(NEGATIVE_SLOPE)]
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, image: Tensor) -> Tensor:
+        return self.net(image)
+
+
+def coordinate_grid(height: int, width: int, device=None, dtype=None) -> tuple[Tensor, Tensor]:
+    """Column and row coordinates of a (height, width) map on [0, 1], each flattened to (height*width,)."""
+    ys = torch.linspace(0.0, 1.0, height, device=device, dtype=dtype)
+    xs = torch.linspace(0.0, 1.0, width, device=device, dtype=dtype)
+    grid_y, grid_x = torch.meshgrid(ys, xs, indexing="ij")
+    return grid_x.reshape(-1), grid_y.reshape(-1)
+
+
+def expected_coordinates(maps: Tensor) -> Tensor:
+    """Spatial soft-argmax of probability maps (B, k, H, W) that sum to 1: the centroids (B, k, 2) as (x, y)."""
+    height, width = maps.shape[-2:]
+    grid_x, grid_y = coordinate_grid(height, width, maps.device, maps.dtype)
+    flat = maps.flatten(-2)
+    return torch.stack((flat @ grid_x, flat @ grid_y), dim=-1)
+
+
+class SpatialSoftArgmax(nn.Module):
+    """Logit maps (B, k, H, W) -> (points (B, k, 2), maps (B, k, H, W)).
+
+    maps = softmax(logits / temperature) over the H*W locations; points = sum(maps * grid). A small
+    temperature makes it close to a hard argmax (the reference uses 1e-4).
+    """
+
+    def __init__(self, temperature: float):
+        super().__init__()
+        self.temperature = temperature
+
+    def forward(self, logits: Tensor) -> tuple[Tensor, Tensor]:
+        maps = torch.softmax(logits.flatten(-2) / self.temperature, dim=-1).view_as(logits)
+        return expected_coordinates(maps), maps
+
+
+class HeatmapGenerator(nn.Module):
+    """Points (B, k, 2) -> Gaussian-like heatmaps (B, k, H, W): exp(-||grid - p||^2 / heatmap_size), peak 1.
+
+    The reference's inverse spatial softmax; heatmap_size 0.1 is a sigma of about 0.22 of the map side.
+    """
+
+    def __init__(self, height: int, width: int, heatmap_size: float):
+        super().__init__()
+        grid_x, grid_y = coordinate_grid(height, width)
+        self.register_buffer("grid_x", grid_x, persistent=False)
+        self.register_buffer("grid_y", grid_y, persistent=False)
+        self.shape = (height, width)
+        self.heatmap_size = heatmap_size
+
+    def forward(self, points: Tensor) -> Tensor:
+        dx = self.grid_x - points[..., 0:1]
+        dy = self.grid_y - points[..., 1:2]
+        heatmaps = torch.exp(-(dx * dx + dy * dy) / self.heatmap_size)
+        return heatmaps.view(*points.shape[:-1], *self.shape)
+
+
+class ImageDecoder(nn.Module):
+    """Heatmap-weighted feature maps (B, k, Hm, Wm) -> next image (B, 3, H, W) by transposed convolutions
+    that mirror the encoder (LeakyReLU after every layer, the output included, as in the reference)."""
+
+    def __init__(self, in_channels: int, hidden_channels: tuple[int, ...], strides: tuple[int, ...]):
+        super().__init__()
+        channels = (in_channels, *reversed(hidden_channels), 3)
+        layers: list[nn.Module] = []
+        for c_in, c_out, stride in zip(channels[:-1], channels[1:], reversed(strides), strict=True):
+            kernel, padding = conv_geometry(stride)
+            layers += [nn.ConvTranspose2d(c_in, c_out, kernel, stride, padding), nn.LeakyReLU(NEGATIVE_SLOPE)]
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, weighted_features: Tensor) -> Tensor:
+        return self.net(weighted_features)
+
+
+def quaternion_to_rotation_matrix(quaternion_wxyz: Tensor) -> Tensor:
+    """Unit quaternion (..., 4) as (w, x, y, z) -> rotation matrix (..., 3, 3)."""
+    w, x, y, z = quaternion_wxyz.unbind(-1)
+    return torch.stack(
+        (
+            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+        ),
+        dim=-1,
+    ).view(*quaternion_wxyz.shape[:-1], 3, 3)  # fmt: skip
+
+
+class CameraFrameTransform(nn.Module):
+    """The paper's coordinate transformation (CT): a point in the robot base frame -> the camera frame.
+
+    The camera pose is given in the base frame as [x, y, z, qw, qx, qy, qz] (camera axes in the OpenCV
+    convention: x right, y down, z along the optical axis), so p_camera = R^T (p_base - t).
+    """
+
+    def __init__(self, camera_pose: list[float]):
+        super().__init__()
+        pose = torch.as_tensor(camera_pose, dtype=torch.float32)
+        rotation = quaternion_to_rotation_matrix(pose[3:] / pose[3:].norm())
+        self.register_buffer("camera_from_base_rotation", rotation.T.contiguous())
+        self.register_buffer("camera_position", pose[:3].clone())
+
+    def forward(self, points_base: Tensor) -> Tensor:
+        return (points_base - self.camera_position) @ self.camera_from_base_rotation.T
+
+
+class StateQueriedCrossAttention(nn.Module):
+    """TAIRNN's attention generation (Sec. II-B, eqs. 1-3).
+
+    K = LayerNorm(TokenEncoder(I_t) + positional encoding) over the N = Hp*Wp tokens, Q = k independent
+    linear maps of the end-effector position in the camera frame, A = softmax(Q K^T / sqrt(C)) used directly
+    as k spatial maps; their centroids are the k attention points.
+    """
+
+    def __init__(
+        self,
+        token_encoder: ConvEncoder,
+        token_dim: int,
+        map_shape: tuple[int, int],
+        num_points: int,
+        camera_transform: CameraFrameTransform,
+        position_center_camera: Tensor,
+        position_scale_m: float,
+    ):
+        super().__init__()
+        self.token_encoder = token_encoder
+        self.positional_encoding = nn.Parameter(torch.zeros(map_shape[0] * map_shape[1], token_dim))
+        nn.init.normal_(self.positional_encoding, std=0.02)
+        self.key_norm = nn.LayerNorm(token_dim)
+        self.camera_transform = camera_transform
+        # Camera-frame positions are centred and scaled so the query layers see inputs of order 1.
+        self.register_buffer("position_center_camera", position_center_camera.clone())
+        self.position_scale_m = position_scale_m
+        # k independent Linear(3 -> C) layers, held as one batched weight.
+        self.query_weight = nn.Parameter(torch.empty(num_points, token_dim, 3))
+        self.query_bias = nn.Parameter(torch.zeros(num_points, token_dim))
+        nn.init.xavier_uniform_(self.query_weight)
+        self.map_shape = tuple(map_shape)
+        self.scale = 1.0 / math.sqrt(token_dim)
+
+    def keys(self, image: Tensor) -> Tensor:
+        tokens = self.token_encoder(image).flatten(2).transpose(1, 2)  # (B, N, C)
+        return self.key_norm(tokens + self.positional_encoding)
+
+    def queries(self, position_base: Tensor) -> Tensor:
+        position = (self.camera_transform(position_base) - self.position_center_camera) / self.position_scale_m
+        return torch.einsum("kcd,bd->bkc", self.query_weight, position) + self.query_bias  # (B, k, C)
+
+    def forward(self, image: Tensor, position_base: Tensor) -> tuple[Tensor, Tensor]:
+        scores = self.queries(position_base) @ self.keys(image).transpose(1, 2) * self.scale
+        maps = torch.softmax(scores, dim=-1).unflatten(-1, self.map_shape)
+        return expected_coordinates(maps), maps
+
+
+class SpatialSoftmaxAttention(nn.Module):
+    """SARNN's attention generation: k key-point maps from the image alone, then a spatial soft-argmax."""
+
+    def __init__(self, keypoint_encoder: ConvEncoder, temperature: float):
+        super().__init__()
+        self.keypoint_encoder = keypoint_encoder
+        self.soft_argmax = SpatialSoftArgmax(temperature)
+
+    def forward(self, image: Tensor, position_base: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        return self.soft_argmax(self.keypoint_encoder(image))
+
+
+def masked_mse(prediction: Tensor, target: Tensor, mask: Tensor) -> Tensor:
+    """Mean squared error over the entries whose leading dims are selected by the boolean `mask`."""
+    if not mask.any():
+        return prediction.sum() * 0.0
+    return F.mse_loss(prediction[mask], target[mask])

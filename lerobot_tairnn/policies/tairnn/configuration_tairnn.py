@@ -1,0 +1,49 @@
+from dataclasses import dataclass
+
+from lerobot.configs import PreTrainedConfig
+
+from lerobot_tairnn.predictive_rnn import PredictiveRNNConfig
+
+
+@PreTrainedConfig.register_subclass("tairnn")
+@dataclass
+class TAIRNNConfig(PredictiveRNNConfig):
+    """TAIRNN (Sec. II-B of the paper): attention points from a cross-attention whose queries come from the
+    robot's own end-effector position in the camera frame and whose keys are image tokens.
+
+    The shared fields (sequence window, encoders, LSTM, loss weights, augmentation, optimiser) are documented
+    on `PredictiveRNNConfig`.
+
+    Args:
+        token_dim: C, the feature size of each token of the Token Encoder.
+        camera_pose: the camera pose in the robot base frame, [x, y, z, qw, qx, qy, qz] with the camera axes
+            in the OpenCV convention (x right, y down, z along the optical axis). None reads it from the
+            dataset lerobot-tairnn-record wrote; a real-robot user sets it by flag. Saved with checkpoints.
+        position_scale_m: camera-frame positions are centred on the data's mean and divided by this (m),
+            so the query layers see inputs of order one.
+    """
+
+    token_dim: int = 16
+    camera_pose: list[float] | None = None
+    position_scale_m: float = 0.05
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.camera_pose is not None:
+            validate_camera_pose(self.camera_pose)
+        if self.position_scale_m <= 0:
+            raise ValueError(f"position_scale_m must be positive, got {self.position_scale_m}")
+
+
+def validate_camera_pose(camera_pose) -> list[float]:
+    """Check a camera pose is 7 finite numbers with a non-zero quaternion; return it as floats."""
+    import math
+
+    values = [float(v) for v in camera_pose]
+    if len(values) != 7 or not all(math.isfinite(v) for v in values):
+        raise ValueError(
+            f"--policy.camera_pose must be 7 finite numbers [x, y, z, qw, qx, qy, qz], got {camera_pose}"
+        )
+    if math.sqrt(sum(v * v for v in values[3:])) < 1e-6:
+        raise ValueError(f"--policy.camera_pose has a zero quaternion {values[3:]}; give a unit quaternion.")
+    return values

@@ -1,0 +1,425 @@
+"""What SARNN and TAIRNN share: the config fields, the deep-predictive model and the LeRobot policy adapter.
+
+The two models differ only in the attention generator they hand to `PredictiveRNN` (the paper's Fig. 1b):
+SARNN's `SpatialSoftmaxAttention` sees the image alone, TAIRNN's `StateQueriedCrossAttention` queries the
+image with the robot's own end-effector position.
+
+Training sequences. LeRobot's sampler draws single frames; the delta indices ask, for a frame i, for the
+`sequence_length` frames ending at i plus frame i + 1 (the prediction target). Indices before the episode
+start come back padded, and the recurrent state is held at zero through them, so every window runs the
+LSTM from the episode start with a zero state, exactly as `select_action` does at evaluation. Windows of
+frames later than `sequence_length` start mid-episode from a zero state; the default covers the approach
+phase the paper evaluates.
+"""
+
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor, nn
+
+from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
+from lerobot.optim.optimizers import AdamConfig
+from lerobot.optim.schedulers import CosineAnnealingWithWarmupSchedulerConfig
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION, OBS_STATE
+
+from lerobot_tairnn.augment import AugmentationConfig, augment_images
+from lerobot_tairnn.layers import (
+    ConvEncoder,
+    HeatmapGenerator,
+    ImageDecoder,
+    decoder_output_size,
+    encoder_output_size,
+    masked_mse,
+    xavier_init,
+)
+
+
+@dataclass
+class PredictiveRNNConfig(PreTrainedConfig):
+    """Fields shared by SARNN and TAIRNN (the defaults are the fast CPU recipe; see configs/ for presets).
+
+    Args:
+        n_obs_steps: observations per policy call; 1, the recurrence carries the history.
+        normalization_mapping: images stay in [0, 1]; state and action are min-max scaled to [-1, 1].
+        sequence_length: frames per training window (truncated back-propagation through time); windows end
+            at the sampled frame and reach back to the episode start when it is nearer.
+        num_attention_points: k, the number of attention points (the paper fixes k = 6).
+        encoder_channels: channels of the hidden conv layers of every encoder (reference: 16, 32).
+        encoder_strides: stride of each encoder layer, 1 (3x3, no padding, the reference) or 2 (4x4,
+            halves the map). (1, 1, 1) is the reference 58x58 map at 64x64; (2, 2, 1) gives 14x14 and is
+            about 15x cheaper. The image decoder mirrors them.
+        hidden_dim: LSTM state size (the reference rec_dim is 50).
+        heatmap_size: width of the heatmaps made from predicted points, exp(-d^2 / heatmap_size).
+        image_loss_weight: lambda_img, weight of the next-image MSE.
+        state_loss_weight: lambda_state, weight of the next-state (action) MSE.
+        attention_loss_weight: lambda_attn, weight of the attention-point loss (squared Euclidean distance
+            between the predicted points for t+1 and the points the generator extracts at t+1).
+        attention_loss_warmup_steps: the attention weight ramps from 0 along an S-curve over these
+            optimiser steps, as in the reference.
+        augmentation: input augmentation during training (see AugmentationConfig).
+        input_mixing_ratio: closed-loop input x = r * measured + (1 - r) * previously predicted state
+            (1.0: sensors only; the reference often uses 0.8).
+        optimizer_lr: Adam learning rate.
+        optimizer_eps: Adam epsilon (the reference uses 1e-7).
+        optimizer_weight_decay: Adam weight decay.
+        optimizer_grad_clip_norm: gradient norm clip applied by lerobot-train (0 disables).
+        scheduler_warmup_steps: None keeps a constant learning rate; an int selects linear warm-up over that
+            many steps followed by cosine annealing to zero at the end of training.
+    """
+
+    n_obs_steps: int = 1
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.MIN_MAX,
+            "ACTION": NormalizationMode.MIN_MAX,
+        }
+    )
+
+    # Input / output structure.
+    sequence_length: int = 48
+
+    # Architecture.
+    num_attention_points: int = 6
+    encoder_channels: tuple[int, ...] = (16, 32)
+    encoder_strides: tuple[int, ...] = (2, 2, 1)
+    hidden_dim: int = 64
+    heatmap_size: float = 0.05
+
+    # Loss.
+    image_loss_weight: float = 0.1
+    state_loss_weight: float = 1.0
+    attention_loss_weight: float = 0.1
+    attention_loss_warmup_steps: int = 1000
+
+    # Augmentation and closed loop.
+    augmentation: AugmentationConfig = field(default_factory=AugmentationConfig)
+    input_mixing_ratio: float = 1.0
+
+    # Training preset.
+    optimizer_lr: float = 1e-3
+    optimizer_eps: float = 1e-7
+    optimizer_weight_decay: float = 0.0
+    optimizer_grad_clip_norm: float = 10.0
+    scheduler_warmup_steps: int | None = None
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.sequence_length < 2:
+            raise ValueError(f"sequence_length must be at least 2, got {self.sequence_length}")
+        if self.num_attention_points < 1:
+            raise ValueError(f"num_attention_points must be positive, got {self.num_attention_points}")
+        if not 0.0 <= self.input_mixing_ratio <= 1.0:
+            raise ValueError(f"input_mixing_ratio must be in [0, 1], got {self.input_mixing_ratio}")
+        self.encoder_channels = tuple(self.encoder_channels)
+        self.encoder_strides = tuple(self.encoder_strides)
+
+    @property
+    def observation_delta_indices(self) -> list[int]:
+        return list(range(1 - self.sequence_length, 2))
+
+    @property
+    def action_delta_indices(self) -> list[int]:
+        return list(range(1 - self.sequence_length, 1))
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None
+
+    def get_optimizer_preset(self) -> AdamConfig:
+        return AdamConfig(
+            lr=self.optimizer_lr,
+            eps=self.optimizer_eps,
+            weight_decay=self.optimizer_weight_decay,
+            grad_clip_norm=self.optimizer_grad_clip_norm,
+        )
+
+    def get_scheduler_preset(self) -> CosineAnnealingWithWarmupSchedulerConfig | None:
+        if self.scheduler_warmup_steps is None:
+            return None
+        return CosineAnnealingWithWarmupSchedulerConfig(num_warmup_steps=self.scheduler_warmup_steps)
+
+    @property
+    def image_key(self) -> str:
+        return next(iter(self.image_features))
+
+    @property
+    def feature_map_shape(self) -> tuple[int, int]:
+        _, height, width = self.image_features[self.image_key].shape
+        return encoder_output_size(height, self.encoder_strides), encoder_output_size(width, self.encoder_strides)
+
+    def validate_features(self) -> None:
+        """Check the dataset's features fit the model; called when the policy is built."""
+        name = self.type.upper()
+        if len(self.image_features) != 1:
+            raise ValueError(
+                f"{name} needs exactly one camera image feature (e.g. 'observation.image'), got "
+                f"{list(self.image_features)}. Record demonstrations with lerobot-tairnn-record, or select one "
+                "camera with --rename_map."
+            )
+        channels, height, width = self.image_features[self.image_key].shape
+        if channels != 3:
+            raise ValueError(f"'{self.image_key}' must be an RGB image (3 channels), got shape {(channels, height, width)}.")
+        for side, size in (("height", height), ("width", width)):
+            mapped = encoder_output_size(size, self.encoder_strides)
+            if mapped < 2 or decoder_output_size(mapped, self.encoder_strides) != size:
+                raise ValueError(
+                    f"'{self.image_key}' {side} {size} does not fit --policy.encoder_strides="
+                    f"{list(self.encoder_strides)}: the decoder would not rebuild a {size}-pixel image. "
+                    "Record at 64x64 (the paper's size), or use a size divisible by 4 with strides (2, 2, 1)."
+                )
+        if self.robot_state_feature is None:
+            raise ValueError(
+                f"{name} needs the robot state feature '{OBS_STATE}' (tool-tip position + quaternion); "
+                "the dataset has none. Record with lerobot-tairnn-record, or rename your state feature."
+            )
+        if self.action_feature is None:
+            raise ValueError(f"{name} needs an '{ACTION}' output feature (the next tool pose).")
+        state_dim = self.robot_state_feature.shape[0]
+        action_dim = self.action_feature.shape[0]
+        if self.input_mixing_ratio < 1.0 and state_dim != action_dim:
+            raise ValueError(
+                f"input_mixing_ratio < 1 mixes predicted actions into the state, so '{ACTION}' ({action_dim}) "
+                f"and '{OBS_STATE}' ({state_dim}) must have the same width; set --policy.input_mixing_ratio=1."
+            )
+
+
+class MinMaxScaler(nn.Module):
+    """LeRobot's MIN_MAX normalisation of one feature, kept inside the model so it can reason in metres
+    (TAIRNN's camera transform) and mix predicted actions into the state. Saved with the weights."""
+
+    def __init__(self, dim: int, stats: dict | None):
+        super().__init__()
+        low = torch.zeros(dim) if stats is None else torch.as_tensor(stats["min"], dtype=torch.float32)
+        high = torch.ones(dim) if stats is None else torch.as_tensor(stats["max"], dtype=torch.float32)
+        self.register_buffer("low", low.reshape(dim).clone())
+        self.register_buffer("high", high.reshape(dim).clone())
+
+    def _span(self) -> Tensor:
+        span = self.high - self.low
+        return torch.where(span == 0, torch.full_like(span, 1e-8), span)
+
+    def to_raw(self, normalized: Tensor) -> Tensor:
+        return (normalized + 1) / 2 * self._span() + self.low
+
+    def to_normalized(self, raw: Tensor) -> Tensor:
+        return 2 * (raw - self.low) / self._span() - 1
+
+
+class PredictiveRNN(nn.Module):
+    """Deep-predictive-learning model: attention points and state -> LSTM -> next state, next points and
+    (through heatmap-weighted image-encoder features and a transposed-conv decoder) the next image."""
+
+    def __init__(self, config: PredictiveRNNConfig, attention: nn.Module, state_scaler: MinMaxScaler):
+        super().__init__()
+        k = config.num_attention_points
+        state_dim = config.robot_state_feature.shape[0]
+        action_dim = config.action_feature.shape[0]
+        self.config = config
+        self.attention = attention
+        self.image_encoder = ConvEncoder(config.encoder_channels, k, config.encoder_strides)
+        self.core = nn.LSTMCell(2 * k + state_dim, config.hidden_dim)
+        self.action_head = nn.Linear(config.hidden_dim, action_dim)
+        self.point_head = nn.Linear(config.hidden_dim, 2 * k)
+        self.heatmaps = HeatmapGenerator(*config.feature_map_shape, config.heatmap_size)
+        self.decoder = ImageDecoder(k, config.encoder_channels, config.encoder_strides)
+        self.state_scaler = state_scaler
+        for block in (self.image_encoder, self.core, self.action_head, self.point_head, self.decoder):
+            xavier_init(block)
+
+    def attend(self, image: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
+        """Attention points (N, k, 2) and maps (N, k, Hm, Wm) for frames and their normalised states."""
+        return self.attention(image, self.state_scaler.to_raw(state)[..., :3])
+
+    def step(
+        self, points: Tensor, state: Tensor, hidden: tuple[Tensor, Tensor] | None
+    ) -> tuple[Tensor, Tensor, tuple[Tensor, Tensor]]:
+        """One recurrent step: -> (next action, next points (B, k, 2), new hidden state)."""
+        h, c = self.core(torch.cat((points.flatten(1), state), dim=-1), hidden)
+        return self.action_head(h), self.point_head(h).view_as(points), (h, c)
+
+    def loss(
+        self,
+        images: Tensor,
+        states: Tensor,
+        actions: Tensor,
+        frame_valid: Tensor,
+        action_valid: Tensor,
+        attention_weight: float,
+    ) -> dict[str, Tensor]:
+        """Losses over a window: images (B, T+1, 3, H, W), states (B, T+1, S), actions (B, T, A), normalised;
+        frame_valid (B, T+1) and action_valid (B, T) say which entries are real (not padding)."""
+        cfg = self.config
+        batch, steps = actions.shape[:2]
+        input_valid = frame_valid[:, :steps]
+        next_valid = input_valid & frame_valid[:, 1:]
+        input_frames = images[:, :steps][input_valid]
+        target_frames = images[:, 1:][next_valid]
+        input_states = states[:, :steps]
+        next_valid_of_inputs = next_valid[input_valid]  # which encoded frames have a next frame to predict
+        if cfg.augmentation.enable:
+            input_frames = augment_images(input_frames, cfg.augmentation)
+            input_states = input_states + torch.randn_like(input_states) * cfg.augmentation.state_noise_std
+
+        # The encoders do not depend on the recurrence: run them once over every real frame of the batch.
+        points_valid, _ = self.attend(input_frames, input_states[input_valid])
+        points = points_valid.new_zeros(batch, steps, *points_valid.shape[1:])
+        points[input_valid] = points_valid
+
+        hidden = None
+        first = int(input_valid.float().argmax(dim=1).min())  # skip leading steps padded in every row
+        predicted_actions, predicted_points = [], []
+        for t in range(first, steps):
+            action, next_points, (h, c) = self.step(points[:, t], input_states[:, t], hidden)
+            # Zero the state through padding so each row's recurrence starts at its episode start.
+            keep = input_valid[:, t : t + 1].to(h.dtype)
+            hidden = (h * keep, c * keep)
+            predicted_actions.append(action)
+            predicted_points.append(next_points)
+        predicted_actions = torch.stack(predicted_actions, dim=1)
+        predicted_points = torch.stack(predicted_points, dim=1)
+        input_valid, next_valid = input_valid[:, first:], next_valid[:, first:]
+
+        state_loss = masked_mse(predicted_actions, actions[:, first:], action_valid[:, first:] & input_valid)
+        attention_loss = masked_mse(
+            predicted_points[:, :-1], points[:, first + 1 :], input_valid[:, :-1] & input_valid[:, 1:]
+        )
+        # Heatmaps of the predicted points weight the image features of frame t to rebuild frame t + 1.
+        features = self.image_encoder(input_frames[next_valid_of_inputs])
+        rebuilt = self.decoder(features * self.heatmaps(predicted_points[next_valid]))
+        image_loss = nn.functional.mse_loss(rebuilt, target_frames) if len(target_frames) else rebuilt.sum() * 0
+        total = (
+            cfg.state_loss_weight * state_loss
+            + cfg.image_loss_weight * image_loss
+            + attention_weight * attention_loss
+        )
+        return {"loss": total, "state_loss": state_loss, "image_loss": image_loss, "attention_loss": attention_loss}
+
+
+def s_curve(step: int, warmup_steps: int) -> float:
+    """Smooth ramp from 0 to 1 over `warmup_steps` (the reference's sigmoid-shaped attention-loss schedule)."""
+    if warmup_steps <= 0:
+        return 1.0
+    x = min(step / warmup_steps, 1.0)
+    return x * x * (3 - 2 * x)
+
+
+def check_finite(batch: dict[str, Tensor], keys: tuple[str, ...]) -> None:
+    for key in keys:
+        if key in batch and not torch.isfinite(batch[key]).all():
+            raise ValueError(
+                f"'{key}' contains NaN or inf. Check the dataset (or the sensor/env feeding the policy); "
+                "LeRobot's normalisation cannot repair non-finite values."
+            )
+
+
+class PredictiveRNNPolicy(PreTrainedPolicy):
+    """LeRobot adapter shared by SARNN and TAIRNN: batch in, loss or action out, recurrent state per env.
+
+    Subclasses name their config and build their attention generator in `make_attention`.
+
+    Inspecting attention: after each `select_action`, `policy.last_attention` holds
+    {"points": (B, k, 2) in [0, 1] as (x = column, y = row) of the image, "maps": (B, k, Hm, Wm)}, the
+    attention points and the k maps they are the centroids of (each map sums to 1).
+    """
+
+    config_class = PredictiveRNNConfig
+    name = "predictive_rnn"
+
+    def __init__(self, config: PredictiveRNNConfig, dataset_stats: dict | None = None, dataset_meta=None, **kwargs):
+        super().__init__(config)
+        config.validate_features()
+        stats = dataset_stats or {}
+        state_dim = config.robot_state_feature.shape[0]
+        action_dim = config.action_feature.shape[0]
+        state_scaler = MinMaxScaler(state_dim, stats.get(OBS_STATE))
+        self.action_scaler = MinMaxScaler(action_dim, stats.get(ACTION))
+        attention = self.make_attention(config, state_scaler, dataset_meta)
+        self.model = PredictiveRNN(config, attention, state_scaler)
+        self.register_buffer("optimizer_steps", torch.zeros((), dtype=torch.long))
+        self.reset()
+
+    def make_attention(self, config, state_scaler: MinMaxScaler, dataset_meta) -> nn.Module:
+        raise NotImplementedError
+
+    def get_optim_params(self) -> dict:
+        return self.parameters()
+
+    def reset(self):
+        """Start a new episode for every env of the batch: zero LSTM state, no previous prediction."""
+        self._hidden = None
+        self._previous_state_prediction = None
+        self.last_attention = None
+
+    def _check_batch(self, batch: dict[str, Tensor]) -> None:
+        cfg = self.config
+        image = batch.get(cfg.image_key)
+        state = batch.get(OBS_STATE)
+        if image is None or state is None:
+            missing = [k for k, v in ((cfg.image_key, image), (OBS_STATE, state)) if v is None]
+            raise ValueError(f"The batch lacks {missing}; {cfg.type} needs the camera image and the robot state.")
+        expected = tuple(cfg.image_features[cfg.image_key].shape)
+        if tuple(image.shape[-3:]) != expected:
+            raise ValueError(
+                f"'{cfg.image_key}' has shape {tuple(image.shape[-3:])} but the policy was built for {expected} "
+                "(channels, height, width). Record or render at that size (--env.observation_height/width)."
+            )
+        if state.shape[-1] != cfg.robot_state_feature.shape[0]:
+            raise ValueError(
+                f"'{OBS_STATE}' has width {state.shape[-1]} but the policy expects "
+                f"{cfg.robot_state_feature.shape[0]} (tool-tip position + quaternion)."
+            )
+        check_finite(batch, (cfg.image_key, OBS_STATE, ACTION))
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        self._check_batch(batch)
+        cfg = self.config
+        images = batch[cfg.image_key]
+        if images.ndim != 5:
+            raise ValueError(
+                f"Training needs sequences: '{cfg.image_key}' should be (batch, time, 3, H, W), got "
+                f"{tuple(images.shape)}. lerobot-train builds them from the policy's delta indices."
+            )
+        frame_valid = ~batch[f"{cfg.image_key}_is_pad"] & ~batch[f"{OBS_STATE}_is_pad"]
+        attention_weight = cfg.attention_loss_weight * s_curve(
+            int(self.optimizer_steps), cfg.attention_loss_warmup_steps
+        )
+        losses = self.model.loss(
+            images,
+            batch[OBS_STATE],
+            batch[ACTION],
+            frame_valid,
+            ~batch[f"{ACTION}_is_pad"],
+            attention_weight,
+        )
+        if self.training:
+            self.optimizer_steps += 1
+        return losses["loss"], {k: float(v.detach()) for k, v in losses.items() if k != "loss"}
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        """One control step for every env of the batch: (B, action_dim), normalised like the dataset's action.
+
+        Only the action path runs (attention generator, LSTM, action head): the image branch and decoder
+        serve training alone.
+        """
+        self._check_batch(batch)
+        image, state = batch[self.config.image_key], batch[OBS_STATE]
+        if self._hidden is not None and self._hidden[0].shape[0] != state.shape[0]:
+            self.reset()  # a new vector batch
+        ratio = self.config.input_mixing_ratio
+        if self._previous_state_prediction is not None and ratio < 1.0:
+            state = ratio * state + (1.0 - ratio) * self._previous_state_prediction
+        points, maps = self.model.attend(image, state)
+        action, _, self._hidden = self.model.step(points, state, self._hidden)
+        if ratio < 1.0:
+            raw_action = self.action_scaler.to_raw(action)
+            self._previous_state_prediction = self.model.state_scaler.to_normalized(raw_action)
+        self.last_attention = {"points": points, "maps": maps}
+        return action
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        """A chunk of one step (B, 1, action_dim): the recurrence predicts one step ahead."""
+        return self.select_action(batch)[:, None]

@@ -1,0 +1,566 @@
+"""`lerobot-tairnn-record`: record scripted-expert demonstrations of the forceps task as a LeRobotDataset.
+
+    lerobot-tairnn-record --dataset.repo_id=local/forceps_pick_place --dataset.num_episodes=15 --seed=0
+    lerobot-tairnn-record --dataset.root=DIR --dataset.num_episodes=30 --resume=true   # append to DIR
+
+Each frame holds the endoscope image (`observation.image`), the tool-tip pose (`observation.state`,
+[x, y, z, qw, qx, qy, qz], m, robot base frame) and the commanded next pose (`action`, same layout: the
+first 7 values of the expert's 8-D action; the gripper opening is not recorded). Only successful episodes
+are kept; episode `i`, attempt `k` uses the env seed `episode_seed(seed, i, k)`, so the same `--seed` gives
+identical states and actions, and `--resume` continues the same sequence. The camera pose, intrinsics,
+image size and env settings go to `meta/camera_info.json` (see `lerobot_tairnn.camera_info`).
+
+Crash safety: the dataset is finalized after every episode (LeRobot keeps its data and episode parquet
+files open until `finalize()`, and a killed process leaves them without a footer, unreadable), then
+reopened with `LeRobotDataset.resume()`. Ctrl-C / SIGTERM / SIGKILL therefore lose at most the episode in
+progress. A hard kill in the short `save_episode()` window can leave `meta/info.json` one episode ahead
+and an unreadable last file; `--resume=true` repairs that (`repair_dataset`) before appending.
+Checkpointing costs one small parquet file per episode and ~RESUME_COST (measured below).
+
+Image storage (benchmarks/bench_image_storage.py, 3 episodes x 64x64, CPU, PyAV decoding):
+BENCH_RESULTS
+"""
+
+import contextlib
+import logging
+import shutil
+import signal
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import draccus
+import numpy as np
+from tqdm import tqdm
+
+from lerobot_tairnn.camera_info import read_camera_info, write_camera_info
+
+logger = logging.getLogger(__name__)
+
+ROBOT_TYPE = "forceps_sim"
+TASK_DESCRIPTION = "Approach the sphere with the forceps, grasp it, and place it at the target."
+POSE_NAMES = ["x", "y", "z", "qw", "qx", "qy", "qz"]
+POSE_DIM = len(POSE_NAMES)
+DISTRACTOR_LEVELS = ("none", "paper", "strong")
+
+
+@dataclass
+class DatasetRecordConfig:
+    """Where and how the demonstrations are stored.
+
+    Args:
+        repo_id: dataset id, `{hf_user}/{name}`; only used on the Hub when `push_to_hub` is true.
+        root: local directory of the dataset; None means LeRobot's default, `$HF_LEROBOT_HOME/{repo_id}`.
+        num_episodes: number of successful episodes the dataset should hold (the paper records 15).
+        push_to_hub: upload the finished dataset with `LeRobotDataset.push_to_hub()`.
+        private: create the Hub repository as private.
+        use_videos: store images as AV1 video (true) or as PNG inside the parquet files (false). PNG loads
+            faster for the long training windows of the recurrent policies (see the module docstring).
+        task: the natural-language task string stored with every frame.
+        image_writer_threads: threads writing PNG frames during recording (0 writes them inline).
+        max_attempts_per_episode: consecutive failed expert runs tolerated before giving up.
+    """
+
+    repo_id: str = "local/forceps_pick_place"
+    root: str | None = None
+    num_episodes: int = 15
+    push_to_hub: bool = False
+    private: bool = False
+    use_videos: bool = False
+    task: str = TASK_DESCRIPTION
+    image_writer_threads: int = 0
+    max_attempts_per_episode: int = 10
+
+
+@dataclass
+class RecordEnvConfig:
+    """The gym_forceps scene the expert acts in.
+
+    Args:
+        task: gym id inside the `gym_forceps` namespace.
+        distractors: visual disturbances: "none", "paper" (as in the paper) or "strong".
+        fps: control rate in Hz, also the dataset's fps.
+        observation_height: endoscope image height in pixels.
+        observation_width: endoscope image width in pixels.
+    """
+
+    task: str = "ForcepsPickPlace-v0"
+    distractors: str = "paper"
+    fps: int = 18
+    observation_height: int = 64
+    observation_width: int = 64
+
+
+@dataclass
+class ExpertConfig:
+    """The scripted demonstrator.
+
+    Args:
+        right_side_bias: approach from the right side (the paper's biased-data ablation).
+    """
+
+    right_side_bias: bool = False
+
+
+@dataclass
+class RecordConfig:
+    """Record scripted-expert demonstrations into a LeRobot v3.0 dataset.
+
+    Args:
+        seed: base seed; episode i, attempt k uses `episode_seed(seed, i, k)`.
+        resume: append missing episodes to an existing dataset at `--dataset.root` (repairing it first
+            if a previous run was killed) instead of creating a new one.
+    """
+
+    dataset: DatasetRecordConfig = field(default_factory=DatasetRecordConfig)
+    env: RecordEnvConfig = field(default_factory=RecordEnvConfig)
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
+    seed: int = 0
+    resume: bool = False
+
+    def __post_init__(self):
+        if self.env.distractors not in DISTRACTOR_LEVELS:
+            raise ValueError(f"--env.distractors must be one of {DISTRACTOR_LEVELS}, got {self.env.distractors!r}")
+        if self.dataset.num_episodes < 1:
+            raise ValueError(f"--dataset.num_episodes must be >= 1, got {self.dataset.num_episodes}")
+        if self.env.fps <= 0:
+            raise ValueError(f"--env.fps must be positive, got {self.env.fps}")
+
+
+class RecordError(RuntimeError):
+    """A problem with the requested recording the user must fix (bad root, incompatible dataset...)."""
+
+
+# ── Dataset layout ────────────────────────────────────────────────────────────────────────────────────
+
+
+def build_features(height: int, width: int, use_videos: bool) -> dict[str, dict]:
+    """LeRobot feature spec of the forceps demonstrations."""
+    return {
+        "observation.image": {
+            "dtype": "video" if use_videos else "image",
+            "shape": (height, width, 3),
+            "names": ["height", "width", "channels"],
+        },
+        "observation.state": {"dtype": "float32", "shape": (POSE_DIM,), "names": list(POSE_NAMES)},
+        "action": {"dtype": "float32", "shape": (POSE_DIM,), "names": list(POSE_NAMES)},
+    }
+
+
+def episode_seed(base_seed: int, episode_index: int, attempt: int) -> int:
+    """Env seed of episode `episode_index`, try `attempt`: a pure function of its arguments."""
+    return int(np.random.SeedSequence([base_seed, episode_index, attempt]).generate_state(1)[0] & 0x7FFFFFFF)
+
+
+def resolve_root(cfg: DatasetRecordConfig) -> Path:
+    from lerobot.utils.constants import HF_LEROBOT_HOME
+
+    return Path(cfg.root).expanduser() if cfg.root else HF_LEROBOT_HOME / cfg.repo_id
+
+
+def env_settings(cfg: RecordConfig) -> dict:
+    """The env settings stored in (and checked against) `meta/camera_info.json`."""
+    return {
+        "task": cfg.env.task,
+        "distractors": cfg.env.distractors,
+        "fps": cfg.env.fps,
+        "observation_height": cfg.env.observation_height,
+        "observation_width": cfg.env.observation_width,
+        "right_side_bias": cfg.expert.right_side_bias,
+    }
+
+
+# ── Expert rollouts ───────────────────────────────────────────────────────────────────────────────────
+
+
+def make_env(cfg: RecordEnvConfig):
+    import gym_forceps  # noqa: F401  (registers the gym ids)
+    import gymnasium as gym
+
+    return gym.make(
+        f"gym_forceps/{cfg.task}",
+        obs_height=cfg.observation_height,
+        obs_width=cfg.observation_width,
+        fps=float(cfg.fps),
+        distractors=cfg.distractors,
+        action_dim=8,
+    )
+
+
+def run_expert_episode(env, seed: int, right_side_bias: bool = False, on_step=None) -> tuple[list[dict], bool]:
+    """Roll out the scripted expert once; returns (frames, success).
+
+    A frame is {"observation.image", "observation.state", "action"}: the observation the expert saw and
+    the 7-D pose it commanded next.
+    """
+    from gym_forceps.expert import ScriptedExpert
+
+    expert = ScriptedExpert(env.unwrapped, seed=seed, right_side_bias=right_side_bias)
+    obs, info = env.reset(seed=seed)
+    expert.reset()
+    frames = []
+    terminated = truncated = False
+    while not (expert.done or terminated or truncated):
+        action = np.asarray(expert.act(obs), dtype=np.float32)
+        frames.append(
+            {
+                "observation.image": np.asarray(obs["pixels"], dtype=np.uint8),
+                "observation.state": np.asarray(obs["agent_pos"], dtype=np.float32),
+                "action": action[:POSE_DIM].copy(),
+            }
+        )
+        obs, _, terminated, truncated, info = env.step(action)
+        if on_step is not None:
+            on_step(len(frames))
+    return frames, bool(info.get("is_success", False))
+
+
+# ── Opening, checking and repairing the dataset root ─────────────────────────────────────────────────
+
+
+def is_dataset_root(root: Path) -> bool:
+    return (root / "meta" / "info.json").is_file()
+
+
+def check_root_for_create(root: Path) -> None:
+    """Refuse to create a dataset over anything that exists (an empty directory is fine)."""
+    if not root.exists():
+        return
+    if is_dataset_root(root):
+        raise RecordError(
+            f"{root} already holds a LeRobot dataset; refusing to overwrite it. Pass --resume=true to append "
+            "episodes to it, or choose another --dataset.root / --dataset.repo_id."
+        )
+    if not root.is_dir() or any(root.iterdir()):
+        raise RecordError(
+            f"{root} exists but is not a LeRobot dataset (no meta/info.json); choose another --dataset.root."
+        )
+    root.rmdir()  # empty: LeRobotDataset.create() insists on making it itself
+
+
+def check_root_for_resume(root: Path) -> None:
+    if not root.exists():
+        raise RecordError(
+            f"--resume=true but there is no dataset at {root}. Drop --resume (or pass --resume=false) to create "
+            "a new dataset there, or point --dataset.root at the dataset to append to."
+        )
+    if not is_dataset_root(root):
+        raise RecordError(f"--resume=true but {root} is not a LeRobot dataset (no meta/info.json).")
+
+
+def _readable_parquet(path: Path) -> bool:
+    import pyarrow.parquet as pq
+
+    try:
+        pq.read_metadata(path)
+        return True
+    except Exception:
+        return False
+
+
+def repair_dataset(root: Path) -> list[str]:
+    """Bring a dataset left by a killed recorder back to its last complete episode.
+
+    Because the recorder finalizes after every episode, only the episode being saved can be incomplete:
+    its parquet files may lack a footer, its video or staging images may be half written, and
+    `meta/info.json` / `meta/stats.json` may already count it. This deletes the unreadable or unreferenced
+    files and recomputes the totals and stats from the complete episodes. Returns what it did.
+    """
+    import pyarrow.parquet as pq
+    from lerobot.datasets.compute_stats import aggregate_stats
+    from lerobot.datasets.io_utils import load_info, write_info, write_stats
+    from lerobot.datasets.utils import DEFAULT_EPISODES_PATH
+    from lerobot.utils.utils import unflatten_dict
+
+    actions = []
+    for tmp in [root / "images", *root.glob("tmp*")]:
+        if tmp.is_dir():
+            shutil.rmtree(tmp)
+            actions.append(f"removed staging directory {tmp.relative_to(root)}")
+    stale_camera_tmp = root / "meta" / "camera_info.json.tmp"
+    if stale_camera_tmp.exists():
+        stale_camera_tmp.unlink()
+
+    # Complete episodes: rows of readable episode-metadata files whose data (and video) files are readable.
+    episode_rows = []
+    for path in sorted((root / "meta" / "episodes").glob("*/*.parquet")):
+        if not _readable_parquet(path):
+            path.unlink()
+            actions.append(f"removed incomplete {path.relative_to(root)}")
+            continue
+        episode_rows.extend(pq.read_table(path).to_pylist())
+    episode_rows.sort(key=lambda row: row["episode_index"])
+    info = load_info(root)
+    video_keys = [key for key, ft in info.features.items() if ft["dtype"] == "video"]
+
+    referenced = set()
+    complete = []
+    for expected_index, row in enumerate(episode_rows):
+        files = [root / info.data_path.format(chunk_index=row["data/chunk_index"], file_index=row["data/file_index"])]
+        files += [
+            root
+            / info.video_path.format(
+                video_key=key,
+                chunk_index=row[f"videos/{key}/chunk_index"],
+                file_index=row[f"videos/{key}/file_index"],
+            )
+            for key in video_keys
+        ]
+        if row["episode_index"] != expected_index or not all(f.is_file() for f in files):
+            break
+        if not _readable_parquet(files[0]):
+            break
+        complete.append(row)
+        referenced.update(files)
+    for row in episode_rows[len(complete) :]:
+        path = root / DEFAULT_EPISODES_PATH.format(
+            chunk_index=row["meta/episodes/chunk_index"], file_index=row["meta/episodes/file_index"]
+        )
+        if path.exists():
+            path.unlink()
+            actions.append(f"removed metadata of incomplete episode {row['episode_index']}")
+    for sub in ("data", "videos"):
+        for path in sorted((root / sub).rglob("*")):
+            if path.is_file() and path not in referenced:
+                path.unlink()
+                actions.append(f"removed unreferenced {path.relative_to(root)}")
+
+    total_frames = sum(row["length"] for row in complete)
+    if info.total_episodes != len(complete) or info.total_frames != total_frames or actions:
+        actions.append(
+            f"meta/info.json: {info.total_episodes} -> {len(complete)} episodes, "
+            f"{info.total_frames} -> {total_frames} frames"
+        )
+        info.total_episodes = len(complete)
+        info.total_frames = total_frames
+        info.splits = {"train": f"0:{len(complete)}"} if complete else {}
+        write_info(info, root)
+        if complete:
+            episode_stats = [
+                unflatten_dict(
+                    {k.removeprefix("stats/"): np.asarray(v) for k, v in row.items() if k.startswith("stats/")}
+                )
+                for row in complete
+            ]
+            write_stats(aggregate_stats(episode_stats), root)
+        elif (root / "meta" / "stats.json").exists():
+            (root / "meta" / "stats.json").unlink()
+    return actions
+
+
+def check_compatible(root: Path, cfg: RecordConfig) -> None:
+    """Raise if the dataset at `root` was recorded with other features, fps, task or env settings."""
+    from lerobot.datasets.io_utils import load_info, load_tasks
+
+    info = load_info(root)
+    problems = []
+    if info.fps != cfg.env.fps:
+        problems.append(f"fps {info.fps} != --env.fps={cfg.env.fps}")
+    wanted = build_features(cfg.env.observation_height, cfg.env.observation_width, cfg.dataset.use_videos)
+    for key, ft in wanted.items():
+        have = info.features.get(key)
+        if have is None:
+            problems.append(f"feature {key!r} missing")
+            continue
+        for attr in ("dtype", "shape", "names"):
+            if list(np.atleast_1d(have.get(attr))) != list(np.atleast_1d(ft[attr])):
+                hint = " (pass the matching --dataset.use_videos)" if attr == "dtype" else ""
+                problems.append(f"{key}.{attr} {have.get(attr)} != {ft[attr]}{hint}")
+    if info.total_tasks > 0:
+        tasks = list(load_tasks(root).index)
+        if tasks != [cfg.dataset.task]:
+            problems.append(f"task strings {tasks} != --dataset.task={cfg.dataset.task!r}")
+    stored = read_camera_info(root)
+    if stored is None:
+        problems.append("no meta/camera_info.json (not recorded by lerobot-tairnn-record)")
+    else:
+        for key, value in env_settings(cfg).items():
+            if stored.get("env", {}).get(key) != value:
+                problems.append(f"env {key} {stored.get('env', {}).get(key)!r} != {value!r}")
+    if problems:
+        raise RecordError(
+            f"--resume=true but the dataset at {root} was recorded differently: " + "; ".join(problems)
+        )
+
+
+# ── Recording ─────────────────────────────────────────────────────────────────────────────────────────
+
+
+class InterruptGuard:
+    """Turns SIGINT and SIGTERM into KeyboardInterrupt, held back while an episode is being written.
+
+    Inside `critical()` a signal only marks itself pending and is raised on leaving, so Ctrl-C or a job
+    scheduler's SIGTERM never stops `save_episode()` / `finalize()` half way.
+    """
+
+    def __init__(self):
+        self._in_critical = False
+        self._pending: int | None = None
+        self._previous = {}
+
+    def _handler(self, signum, frame):
+        if self._in_critical:
+            self._pending = signum
+        else:
+            raise KeyboardInterrupt(f"signal {signum}")
+
+    def __enter__(self):
+        with contextlib.suppress(ValueError):  # not the main thread: leave signals alone
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self._previous[signum] = signal.signal(signum, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        for signum, previous in self._previous.items():
+            signal.signal(signum, previous)
+        return False
+
+    @contextlib.contextmanager
+    def critical(self):
+        self._in_critical = True
+        try:
+            yield
+        finally:
+            self._in_critical = False
+        if self._pending is not None:
+            raise KeyboardInterrupt(f"signal {self._pending}")
+
+
+def record(cfg: RecordConfig) -> Path:
+    """Record (or complete, with `cfg.resume`) the dataset; returns its root."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root = resolve_root(cfg.dataset)
+    open_kwargs = {"image_writer_threads": cfg.dataset.image_writer_threads}
+    if cfg.resume:
+        check_root_for_resume(root)
+        for action in repair_dataset(root):
+            logger.warning(f"repaired {root}: {action}")
+        check_compatible(root, cfg)
+        ds = LeRobotDataset.resume(cfg.dataset.repo_id, root=root, **open_kwargs)
+        camera_info = read_camera_info(root)
+        camera_info["recording"]["episodes"] = camera_info["recording"]["episodes"][: ds.meta.total_episodes]
+    else:
+        check_root_for_create(root)
+        ds = None
+
+    env = make_env(cfg.env)
+    if ds is None:
+        camera_info = {
+            "camera": env.unwrapped.camera_pose(),
+            "env": env_settings(cfg),
+            "recording": {"seed": cfg.seed, "robot_type": ROBOT_TYPE, "episodes": []},
+        }
+        ds = LeRobotDataset.create(
+            cfg.dataset.repo_id,
+            fps=cfg.env.fps,
+            features=build_features(cfg.env.observation_height, cfg.env.observation_width, cfg.dataset.use_videos),
+            root=root,
+            robot_type=ROBOT_TYPE,
+            use_videos=cfg.dataset.use_videos,
+            **open_kwargs,
+        )
+        write_camera_info(root, camera_info)
+
+    start = ds.meta.total_episodes
+    skipped_total = []
+    bar = tqdm(total=cfg.dataset.num_episodes, initial=min(start, cfg.dataset.num_episodes), unit="episode")
+    bar.set_postfix(frames=ds.meta.total_frames)
+    try:
+        with InterruptGuard() as guard:
+            for episode_index in range(start, cfg.dataset.num_episodes):
+                frames, seed, skipped = _successful_episode(env, cfg, episode_index, bar, ds.meta.total_frames)
+                skipped_total += skipped
+                with guard.critical():
+                    for frame in frames:
+                        ds.add_frame({**frame, "task": cfg.dataset.task})
+                    ds.save_episode()
+                    # Checkpoint: close the parquet files so a kill cannot take this episode with it.
+                    ds.finalize()
+                    camera_info["recording"]["episodes"].append(
+                        {"episode_index": episode_index, "seed": seed, "skipped_seeds": skipped}
+                    )
+                    write_camera_info(root, camera_info)
+                bar.update(1)
+                bar.set_postfix(frames=ds.meta.total_frames, skipped=len(skipped_total))
+                if episode_index + 1 < cfg.dataset.num_episodes:
+                    ds = LeRobotDataset.resume(cfg.dataset.repo_id, root=root, **open_kwargs)
+    except KeyboardInterrupt:
+        logger.warning(
+            f"Interrupted: the episode in progress is dropped; {ds.meta.total_episodes} episodes are saved in "
+            f"{root}. Rerun with --resume=true to record the rest."
+        )
+        raise
+    finally:
+        bar.close()
+        env.close()
+        if ds.writer is not None and ds.has_pending_frames():
+            ds.clear_episode_buffer()
+        ds.finalize()
+    if skipped_total:
+        logger.warning(f"Skipped {len(skipped_total)} failed expert runs (seeds {skipped_total}).")
+
+    if cfg.dataset.push_to_hub:
+        LeRobotDataset(cfg.dataset.repo_id, root=root).push_to_hub(private=cfg.dataset.private)
+    return root
+
+
+def _successful_episode(env, cfg: RecordConfig, episode_index: int, bar, frames_before: int):
+    skipped = []
+    for attempt in range(cfg.dataset.max_attempts_per_episode):
+        seed = episode_seed(cfg.seed, episode_index, attempt)
+
+        def on_step(n, seed=seed):
+            if n % 25 == 0:
+                bar.set_postfix(frames=frames_before + n, episode_seed=seed, skipped=len(skipped))
+
+        frames, success = run_expert_episode(env, seed, cfg.expert.right_side_bias, on_step=on_step)
+        if success:
+            return frames, seed, skipped
+        skipped.append(seed)
+        tqdm.write(f"episode {episode_index}: expert failed with seed {seed}, retrying with the next seed")
+    raise RecordError(
+        f"The expert failed {cfg.dataset.max_attempts_per_episode} times in a row on episode {episode_index} "
+        f"(seeds {skipped}); check the env settings or raise --dataset.max_attempts_per_episode."
+    )
+
+
+def describe_dataset(repo_id: str, root: Path) -> str:
+    """A short report of what the dataset at `root` holds and how to open it."""
+    from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+
+    meta = LeRobotDatasetMetadata(repo_id, root=root)
+    lines = [
+        f"Dataset {repo_id} at {root}",
+        f"  episodes: {meta.total_episodes}, frames: {meta.total_frames}, fps: {meta.fps}",
+        "  features:",
+    ]
+    for key, ft in meta.features.items():
+        lines.append(f"    {key}: {ft['dtype']} {tuple(ft['shape'])}")
+    lines.append("  camera info: meta/camera_info.json (lerobot_tairnn.camera_info.camera_pose_from_dataset)")
+    lines.append("Open it with:")
+    lines.append("  from lerobot.datasets.lerobot_dataset import LeRobotDataset")
+    lines.append(f'  ds = LeRobotDataset("{repo_id}", root="{root}")')
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point; `argv` defaults to the process's command line."""
+    import lerobot_tairnn  # noqa: F401  (sets MUJOCO_GL before MuJoCo loads)
+
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
+    cfg = draccus.parse(config_class=RecordConfig, args=argv)
+    logger.info(f"Recording with {asdict(cfg)}")
+    started = time.perf_counter()
+    try:
+        root = record(cfg)
+    except RecordError as err:
+        raise SystemExit(f"error: {err}") from None
+    except KeyboardInterrupt:
+        raise SystemExit(130) from None
+    print(describe_dataset(cfg.dataset.repo_id, root))
+    print(f"Recorded in {time.perf_counter() - started:.1f} s")
+
+
+if __name__ == "__main__":
+    main()

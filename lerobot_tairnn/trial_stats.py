@@ -1,0 +1,157 @@
+"""Pure statistics of approach trials: per-trial metrics, Table I summaries and their Markdown layout.
+
+No env, torch or files here: every function takes plain numbers, so the evaluator, the figures, the demo
+report and the tests share one definition of each metric (paper Sec. III-E).
+
+Conventions:
+- A distance curve holds the tool-tip-to-sphere-centre distance in mm at every control step, index 0 being
+  the state right after `reset()` and index t the state after the t-th action. "Steps to minimum distance"
+  is therefore the index of the curve's minimum (0 when the policy never got closer than its start).
+- SD is the sample standard deviation (ddof=1), as the paper reports for n=3; it is 0 for a single trial.
+"""
+
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+AREAS = ("I", "II", "III", "IV", "V")
+SUCCESS_RADIUS_MM = 10.0
+
+# The paper's Table I (mean, sd) per area and overall; "Conv." is SARNN, "Prop." is TAIRNN.
+PAPER_TABLE1 = {
+    "sarnn": {
+        "min_distance_mm": {
+            "I": (11.16, 1.23), "II": (14.92, 1.54), "III": (19.94, 2.15),
+            "IV": (22.45, 2.51), "V": (16.55, 1.82), "overall": (17.00, 3.10),
+        },
+        "steps_to_min": {
+            "I": (33.0, 3.0), "II": (35.0, 2.0), "III": (30.0, 4.0),
+            "IV": (25.0, 2.0), "V": (36.0, 3.0), "overall": (31.8, 4.2),
+        },
+    },
+    "tairnn": {
+        "min_distance_mm": {
+            "I": (10.00, 0.51), "II": (10.00, 0.62), "III": (16.75, 1.45),
+            "IV": (18.24, 1.78), "V": (10.00, 0.73), "overall": (13.00, 2.50),
+        },
+        "steps_to_min": {
+            "I": (21.0, 2.0), "II": (20.0, 1.0), "III": (20.0, 2.0),
+            "IV": (20.0, 1.0), "V": (20.0, 2.0), "overall": (20.2, 0.9),
+        },
+    },
+}  # fmt: skip
+
+METRIC_LABELS = {
+    "min_distance_mm": "Minimum Distance to Target [mm]",
+    "steps_to_min": "Steps to Minimum Distance",
+}
+
+
+def trial_seed(seed: int, area_index: int, trial_index: int, n_areas: int = len(AREAS)) -> int:
+    """The env seed of one trial, derived from the run's base seed only.
+
+    It does not depend on the model, so SARNN and TAIRNN evaluated with the same `--seed` face identical
+    initial conditions (sphere and tool start) trial for trial.
+    """
+    return seed * 100_000 + trial_index * n_areas + area_index
+
+
+def trial_metrics(distance_mm: Sequence[float], success_radius_mm: float = SUCCESS_RADIUS_MM) -> dict:
+    """Minimum distance, steps to reach it and success of one distance curve (see module conventions).
+
+    Ties go to the earliest step: the minimum is *reached* the first time it occurs.
+    """
+    d = np.asarray(distance_mm, dtype=float)
+    if d.ndim != 1 or d.size == 0:
+        raise ValueError(f"distance_mm must be a non-empty 1-D curve, got shape {d.shape}")
+    step = int(np.argmin(d))
+    return {
+        "min_distance_mm": float(d[step]),
+        "steps_to_min": step,
+        "success": bool(np.any(d <= success_radius_mm)),
+    }
+
+
+def mean_sd(values: Iterable[float]) -> dict[str, float]:
+    """`{"mean": m, "sd": s}` with the sample SD (ddof=1), 0 for one value; NaNs for none."""
+    v = np.asarray(list(values), dtype=float)
+    if v.size == 0:
+        return {"mean": float("nan"), "sd": float("nan")}
+    sd = float(np.std(v, ddof=1)) if v.size > 1 else 0.0
+    return {"mean": float(np.mean(v)), "sd": sd}
+
+
+def summarize_trials(trials: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Summary of a group of trials: mean/SD of min distance and steps to min, success rate and n."""
+    return {
+        "min_distance_mm": mean_sd(t["min_distance_mm"] for t in trials),
+        "steps_to_min": mean_sd(t["steps_to_min"] for t in trials),
+        "success_rate": float(np.mean([bool(t["success"]) for t in trials])) if trials else float("nan"),
+        "n": len(trials),
+    }
+
+
+def summarize_by_area(
+    trials: Sequence[Mapping[str, Any]], areas: Sequence[str] = AREAS
+) -> tuple[dict[str, dict], dict]:
+    """Per-area summaries (in `areas` order, areas without trials left out) and the overall summary.
+
+    Overall pools all trials, as the paper's "Overall" column does (its SD is the SD over all 15 trials).
+    """
+    per_area = {}
+    for area in areas:
+        group = [t for t in trials if t["area"] == area]
+        if group:
+            per_area[area] = summarize_trials(group)
+    return per_area, summarize_trials(trials)
+
+
+def format_mean_sd(stat: Mapping[str, float], digits: int) -> str:
+    """`"11.16 ± 1.23"`; an em dash for a missing value."""
+    if stat is None or not np.isfinite(stat.get("mean", float("nan"))):
+        return "—"
+    return f"{stat['mean']:.{digits}f} ± {stat['sd']:.{digits}f}"
+
+
+def format_rate(rate: float | None) -> str:
+    """`"80 %"`; an em dash for a missing value."""
+    if rate is None or not np.isfinite(rate):
+        return "—"
+    return f"{100 * rate:.0f} %"
+
+
+def table1_markdown(table: Mapping[str, Any], title: str | None = None) -> str:
+    """The paper's Table I layout for one model: metric rows, columns I..V and Overall, plus success rate.
+
+    `table` is the dict written to `table1.json` (keys "model", "areas", "overall", ...).
+    """
+    areas = [a for a in AREAS if a in table["areas"]]
+    columns = [*areas, "Overall"]
+    stats = [table["areas"][a] for a in areas] + [table["overall"]]
+    lines = []
+    if title is None:
+        title = (
+            f"Performance on the approach task, {table.get('model', '?').upper()}, "
+            f"distractors `{table.get('distractors', '?')}` (mean ± SD)"
+        )
+    lines += [f"**{title}**", ""]
+    lines.append("| Metric | " + " | ".join(columns) + " |")
+    lines.append("|---|" + "---|" * len(columns))
+    lines.append(
+        f"| {METRIC_LABELS['min_distance_mm']} | "
+        + " | ".join(format_mean_sd(s["min_distance_mm"], 2) for s in stats)
+        + " |"
+    )
+    lines.append(
+        f"| {METRIC_LABELS['steps_to_min']} | "
+        + " | ".join(format_mean_sd(s["steps_to_min"], 1) for s in stats)
+        + " |"
+    )
+    lines.append(
+        "| Success rate (< 10 mm at any step) | " + " | ".join(format_rate(s["success_rate"]) for s in stats) + " |"
+    )
+    ns = sorted({s["n"] for s in stats[:-1]})
+    n_text = "/".join(str(n) for n in ns)
+    lines += ["", f"Note: values are mean ± sample SD over n={n_text} trials per area ({table['overall']['n']} overall)."]
+    return "\n".join(lines) + "\n"
