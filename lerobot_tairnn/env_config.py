@@ -2,6 +2,8 @@
 
 from dataclasses import dataclass, field
 
+import gym_forceps  # noqa: F401  (forkserver workers re-import this module: it registers the gym ids)
+
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE

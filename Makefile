@@ -1,0 +1,37 @@
+# Two commands set everything up on a fresh machine: `make demo` (the main job) and `make test`.
+# Both create .venv with Python 3.12 when it is missing and install the project into it.
+
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+# Python 3.12 from PATH, else from pyenv's versions folder.
+PYTHON312 ?= $(shell for p in python3.12 $$HOME/.pyenv/versions/3.12*/bin/python3.12 /root/.pyenv/versions/3.12*/bin/python3.12; do \
+	command -v $$p >/dev/null 2>&1 && $$p -c 'import sys; assert sys.version_info[:2] == (3, 12)' 2>/dev/null && { command -v $$p; break; }; done)
+
+.PHONY: setup test demo study lint bench clean-outputs
+
+$(STAMP): pyproject.toml
+	@if [ ! -x $(PY) ]; then \
+		if [ -z "$(PYTHON312)" ]; then echo "Python 3.12 is required (lerobot 0.6.1 needs it): install python3.12 or set PYTHON312=/path/to/python3.12"; exit 1; fi; \
+		echo "Creating $(VENV) with $(PYTHON312)"; $(PYTHON312) -m venv $(VENV); fi
+	@bash scripts/check_system_libs.sh
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	@touch $(STAMP)
+
+setup: $(STAMP)
+
+test: setup
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m pytest -q tests
+
+demo: setup
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m lerobot_tairnn.demo
+
+study: setup
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m lerobot_tairnn.study
+
+bench: setup
+	for b in benchmarks/bench_*.py; do echo "== $$b"; MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) $$b || exit 1; done
+
+lint: setup
+	$(VENV)/bin/ruff check . && $(VENV)/bin/ruff format --check .

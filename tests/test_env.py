@@ -1,0 +1,253 @@
+"""Behaviour of the gym_forceps environment (real MuJoCo physics and EGL rendering)."""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gym_forceps  # noqa: E402, F401  (registers the ids)
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from gym_forceps import constants as C  # noqa: E402
+from gym_forceps.env import ForcepsEnv  # noqa: E402
+
+INFO_KEYS = {
+    "distance_mm",
+    "min_distance_mm",
+    "steps_to_min_distance",
+    "is_success",
+    "initial_area",
+    "tool_in_view",
+}
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = ForcepsEnv()
+    yield e
+    e.close()
+
+
+def hold(env) -> np.ndarray:
+    return env.tool_tip_pose().astype(np.float32)
+
+
+def test_registered_ids_and_spaces():
+    e = gym.make("gym_forceps/ForcepsApproach-v0")
+    assert e.spec.max_episode_steps == 100
+    assert gym.spec("gym_forceps/ForcepsPickPlace-v0").max_episode_steps == 250
+    obs, info = e.reset(seed=0)
+    assert obs["pixels"].shape == (64, 64, 3) and obs["pixels"].dtype == np.uint8
+    assert obs["agent_pos"].shape == (7,) and obs["agent_pos"].dtype == np.float32
+    assert e.observation_space.contains(obs)
+    assert e.action_space.shape == (7,)
+    assert abs(np.linalg.norm(obs["agent_pos"][3:]) - 1) < 1e-5 and obs["agent_pos"][3] >= 0
+    assert e.unwrapped.metadata["render_fps"] == 18
+    assert INFO_KEYS <= set(info)
+    e.close()
+
+
+def test_configurable_obs_size_and_action_dim():
+    e = ForcepsEnv(obs_height=48, obs_width=80, action_dim=8, fps=10.0)
+    obs, _ = e.reset(seed=1)
+    assert obs["pixels"].shape == (48, 80, 3)
+    assert e.action_space.shape == (8,)
+    assert e.metadata["render_fps"] == 10
+    assert e.camera_pose()["image_size"] == [48, 80]
+    e.close()
+
+
+def test_seed_determinism(env):
+    def rollout(seed):
+        obs, _ = env.reset(seed=seed)
+        out = [obs]
+        target = hold(env)
+        for _ in range(3):
+            target[:3] += [0.004, -0.002, -0.003]
+            out.append(env.step(target)[0])
+        return out
+
+    a, b = rollout(7), rollout(7)
+    for oa, ob in zip(a, b, strict=True):
+        np.testing.assert_array_equal(oa["pixels"], ob["pixels"])
+        np.testing.assert_array_equal(oa["agent_pos"], ob["agent_pos"])
+    c = rollout(8)
+    assert not np.array_equal(a[0]["agent_pos"], c[0]["agent_pos"])
+
+
+def test_initial_areas(env):
+    h, w = env.obs_height, env.obs_width
+    pixels = {}
+    for area in C.AREA_NAMES:
+        _, info = env.reset(seed=3, options={"initial_area": area})
+        assert info["initial_area"] == area
+        u, v, front = env.project_to_image(env.sphere_position())
+        assert front[0]
+        pixels[area] = (u[0], v[0])
+    assert abs(pixels["I"][0] - w / 2) < 0.15 * w and abs(pixels["I"][1] - h / 2) < 0.15 * h
+    assert pixels["II"][0] < w / 2 and pixels["II"][1] < h / 2
+    assert pixels["III"][0] > w / 2 and pixels["III"][1] < h / 2
+    assert pixels["IV"][0] > w / 2 and pixels["IV"][1] > h / 2
+    assert pixels["V"][0] < w / 2 and pixels["V"][1] > h / 2
+    # Without the option all areas occur; unknown option keys are ignored.
+    seen = {env.reset(seed=s)[1]["initial_area"] for s in range(30)}
+    assert seen == set(C.AREA_NAMES)
+    _, info = env.reset(seed=4, options={"lerobot_new_rollout": True})
+    assert info["initial_area"] in C.AREA_NAMES
+    with pytest.raises(ValueError, match="initial_area"):
+        env.reset(seed=4, options={"initial_area": "VI"})
+
+
+def test_bad_actions_raise(env):
+    env.reset(seed=0)
+    good = hold(env)
+    for bad, msg in [
+        (np.r_[good[:6], np.nan], "finite"),
+        (np.r_[np.inf, good[1:]], "finite"),
+        (good[:6], "shape"),
+        (np.r_[good, 0.5], "shape"),
+        (np.r_[good[:3], 0, 0, 0, 0], "quaternion"),
+    ]:
+        with pytest.raises(ValueError, match=msg):
+            env.step(bad)
+    # A non-unit quaternion is normalised.
+    scaled = good.copy()
+    scaled[3:] *= 3.0
+    obs = env.step(scaled)[0]
+    assert abs(np.linalg.norm(obs["agent_pos"][3:]) - 1) < 1e-5
+
+
+def test_targets_clipped_to_workspace(env):
+    env.reset(seed=0)
+    target = hold(env)
+    target[:3] = [1.0, 0.0, -1.0]
+    for _ in range(12):
+        obs, *_ = env.step(target)
+    pos = obs["agent_pos"][:3]
+    np.testing.assert_allclose(pos[[0, 2]], [C.WORKSPACE_HIGH[0], C.WORKSPACE_LOW[2]], atol=1e-3)
+    assert np.all(pos >= C.WORKSPACE_LOW - 1e-3) and np.all(pos <= C.WORKSPACE_HIGH + 1e-3)
+
+
+def test_info_every_step_reward_and_min_distance(env):
+    _, info = env.reset(seed=2, options={"initial_area": "I"})
+    assert info["steps_to_min_distance"] == 0 and info["min_distance_mm"] == info["distance_mm"]
+    start = hold(env)
+    goal = np.r_[env.sphere_position(), start[3:]].astype(np.float32)
+    mins = [info["min_distance_mm"]]
+    for i in range(1, 16):
+        action = start.copy()
+        action[:3] = start[:3] + min(1.0, i / 12) * (goal[:3] - start[:3])
+        _, reward, terminated, truncated, info = env.step(action)
+        assert INFO_KEYS <= set(info)
+        assert reward >= 0 and not terminated
+        assert reward == pytest.approx(max(0.0, 1 - info["distance_mm"] / 100))
+        mins.append(info["min_distance_mm"])
+    assert np.all(np.diff(mins) <= 0)
+    assert info["min_distance_mm"] < 10 and info["is_success"]
+    assert 0 < info["steps_to_min_distance"] <= 15
+    # Moving away keeps the minimum and the success.
+    for _ in range(3):
+        _, _, _, _, info2 = env.step(start)
+    assert info2["min_distance_mm"] == info["min_distance_mm"] and info2["is_success"]
+
+
+def test_distractor_levels():
+    images = {}
+    for level in ("none", "paper", "strong"):
+        e = ForcepsEnv(distractors=level)
+        frames = [e.reset(seed=5, options={"initial_area": "I"})[0]["pixels"]]
+        frames.append(e.reset(seed=6, options={"initial_area": "I"})[0]["pixels"])
+        target = hold(e)
+        frames.append(e.step(target)[0]["pixels"])
+        frames.append(e.step(target)[0]["pixels"])
+        images[level] = frames
+        e.close()
+    assert not np.array_equal(images["none"][0], images["paper"][0])
+    assert not np.array_equal(images["paper"][0], images["strong"][0])
+    # "paper" varies the look between episodes; "strong" also between steps of a still scene.
+    diff = lambda a, b: np.abs(a.astype(int) - b.astype(int)).mean()  # noqa: E731
+    assert diff(images["paper"][0], images["paper"][1]) > diff(images["none"][0], images["none"][1])
+    assert diff(images["strong"][2], images["strong"][3]) > 0.2
+    assert diff(images["paper"][2], images["paper"][3]) < 0.05
+    with pytest.raises(ValueError, match="distractors"):
+        ForcepsEnv(distractors="heavy")
+
+
+@pytest.mark.filterwarnings("ignore:.*(symmetric and normalized|not having a spec).*")
+def test_env_checker():
+    from gymnasium.utils.env_checker import check_env
+
+    e = ForcepsEnv(action_dim=8, task="pick_place")
+    check_env(e, skip_render_check=False)
+    e.close()
+
+
+@pytest.mark.parametrize("vector", ["sync", "async"])
+def test_vector_envs(vector):
+    # "module:id" makes forkserver workers import gym_forceps (and so register its ids) themselves.
+    fns = [lambda: gym.make("gym_forceps:gym_forceps/ForcepsApproach-v0") for _ in range(2)]
+    if vector == "sync":
+        venv = gym.vector.SyncVectorEnv(fns)
+    else:
+        venv = gym.vector.AsyncVectorEnv(fns, context="forkserver")
+    obs, info = venv.reset(seed=[0, 1], options={"lerobot_new_rollout": True})
+    assert obs["pixels"].shape == (2, 64, 64, 3)
+    action = obs["agent_pos"].copy()
+    for _ in range(3):
+        obs, reward, terminated, truncated, info = venv.step(action)
+    assert reward.shape == (2,) and np.all(reward >= 0)
+    assert "distance_mm" in info and info["distance_mm"].shape == (2,)
+    venv.close()
+
+
+def test_camera_pose_matches_image():
+    e = ForcepsEnv(obs_height=128, obs_width=128, distractors="none")
+    e.reset(seed=0, options={"initial_area": "III"})
+    pose = e.camera_pose()
+    import json
+
+    json.dumps(pose)
+    t = np.array(pose["base_from_camera"])
+    k = np.array(pose["intrinsics"])
+    np.testing.assert_allclose(t[:3, :3].T @ t[:3, :3], np.eye(3), atol=1e-9)
+    # Move the tool out of the way, then find the bright sphere in the image.
+    target = hold(e)
+    target[:3] = [-0.10, 0.10, 0.14]
+    for _ in range(6):
+        obs, *_, info = e.step(target)
+    p_cam = t[:3, :3].T @ (e.sphere_position() - t[:3, 3])
+    u, v = (k @ p_cam)[:2] / p_cam[2]
+    img = obs["pixels"].astype(float)
+    bright = (img[..., 1] > 150) & (img[..., 2] > 100)  # pale sphere against the red mat
+    vs, us = np.nonzero(bright)
+    assert len(us) > 10
+    assert abs(us.mean() + 0.5 - u) < 3 and abs(vs.mean() + 0.5 - v) < 3
+    u2, v2, _ = e.project_to_image(e.sphere_position())
+    assert abs(u2[0] - u) < 1e-6 and abs(v2[0] - v) < 1e-6
+    # The tool raised to the camera's height is out of the endoscope's view.
+    assert not info["tool_in_view"]
+    e.close()
+
+
+def test_tool_in_view():
+    e = ForcepsEnv()
+    _, info = e.reset(seed=0)
+    assert info["tool_in_view"]
+    target = hold(e)
+    target[:3] = [C.WORKSPACE_HIGH[0], 0.0, 0.02]
+    for _ in range(6):
+        *_, info = e.step(target)
+    assert not info["tool_in_view"]
+    e.close()
+
+
+def test_missing_gl_names_the_debian_packages(monkeypatch):
+    import mujoco
+
+    def broken(*args, **kwargs):
+        raise ImportError("libEGL.so.1: cannot open shared object file")
+
+    e = ForcepsEnv()
+    monkeypatch.setattr(mujoco, "Renderer", broken)
+    with pytest.raises(RuntimeError, match="libegl1 libegl-mesa0 libgl1-mesa-dri"):
+        e.reset(seed=0)
