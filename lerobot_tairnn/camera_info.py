@@ -57,7 +57,9 @@ def camera_pose_from_dataset(ds_meta_or_root: Any) -> list[float] | None:
         ds_meta_or_root: a `LeRobotDatasetMetadata` or `LeRobotDataset` (anything with `.root`), or the
             dataset's root directory.
     """
-    root = getattr(ds_meta_or_root, "root", ds_meta_or_root)
+    # A Path has a `.root` too (its anchor, "/"), so test for paths first.
+    is_path = isinstance(ds_meta_or_root, str | os.PathLike)
+    root = ds_meta_or_root if is_path else ds_meta_or_root.root
     info = read_camera_info(root)
     if info is None or "camera" not in info:
         return None

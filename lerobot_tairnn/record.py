@@ -15,10 +15,19 @@ files open until `finalize()`, and a killed process leaves them without a footer
 reopened with `LeRobotDataset.resume()`. Ctrl-C / SIGTERM / SIGKILL therefore lose at most the episode in
 progress. A hard kill in the short `save_episode()` window can leave `meta/info.json` one episode ahead
 and an unreadable last file; `--resume=true` repairs that (`repair_dataset`) before appending.
-Checkpointing costs one small parquet file per episode and ~RESUME_COST (measured below).
+Checkpointing costs one data parquet, one episodes parquet (and one mp4) per episode, and 0.07-0.4 s
+(typically 0.15 s) of finalize + resume per episode, against ~1.1 s of simulation per episode; 15 episodes
+record in 17-23 s with video (22 s with PNG) on 2 shared CPU cores, plus ~8 s of imports.
 
-Image storage (benchmarks/bench_image_storage.py, 3 episodes x 64x64, CPU, PyAV decoding):
-BENCH_RESULTS
+Image storage, measured with benchmarks/bench_image_storage.py (3 episodes, 64x64, 2 shared CPU cores,
+PyAV decoding because torchcodec cannot load here, num_workers=0, random windows):
+
+    storage         size     150-offset windows           16-offset windows
+    PNG in parquet  1.58 MB  10.2 samples/s (1525 fr/s)   55.7 samples/s ( 892 fr/s)
+    AV1 video       0.32 MB  40.7 samples/s (6102 fr/s)  161.3 samples/s (2581 fr/s)
+
+Video loads the long recurrent-policy windows 4x faster (short ones 2.9x) and is 5x smaller, at a mean
+absolute pixel error of 0.016 (in [0, 1]) from AV1 compression, so `--dataset.use_videos` defaults to true.
 """
 
 import contextlib
@@ -41,6 +50,9 @@ ROBOT_TYPE = "forceps_sim"
 TASK_DESCRIPTION = "Approach the sphere with the forceps, grasp it, and place it at the target."
 POSE_NAMES = ["x", "y", "z", "qw", "qx", "qy", "qz"]
 POSE_DIM = len(POSE_NAMES)
+# Copy of meta/info.json as of the last complete episode: LeRobot writes info.json in place (not atomically),
+# so a kill at the wrong moment truncates it. Removed once the recording completes.
+CHECKPOINT_DIR = ".recorder_checkpoint"
 DISTRACTOR_LEVELS = ("none", "paper", "strong")
 
 
@@ -54,8 +66,8 @@ class DatasetRecordConfig:
         num_episodes: number of successful episodes the dataset should hold (the paper records 15).
         push_to_hub: upload the finished dataset with `LeRobotDataset.push_to_hub()`.
         private: create the Hub repository as private.
-        use_videos: store images as AV1 video (true) or as PNG inside the parquet files (false). PNG loads
-            faster for the long training windows of the recurrent policies (see the module docstring).
+        use_videos: store images as AV1 video (true) or as PNG inside the parquet files (false). Video
+            loads training windows 3-4x faster here and is 5x smaller (see the module docstring).
         task: the natural-language task string stored with every frame.
         image_writer_threads: threads writing PNG frames during recording (0 writes them inline).
         max_attempts_per_episode: consecutive failed expert runs tolerated before giving up.
@@ -66,7 +78,7 @@ class DatasetRecordConfig:
     num_episodes: int = 15
     push_to_hub: bool = False
     private: bool = False
-    use_videos: bool = False
+    use_videos: bool = True
     task: str = TASK_DESCRIPTION
     image_writer_threads: int = 0
     max_attempts_per_episode: int = 10
@@ -120,7 +132,9 @@ class RecordConfig:
 
     def __post_init__(self):
         if self.env.distractors not in DISTRACTOR_LEVELS:
-            raise ValueError(f"--env.distractors must be one of {DISTRACTOR_LEVELS}, got {self.env.distractors!r}")
+            raise ValueError(
+                f"--env.distractors must be one of {DISTRACTOR_LEVELS}, got {self.env.distractors!r}"
+            )
         if self.dataset.num_episodes < 1:
             raise ValueError(f"--dataset.num_episodes must be >= 1, got {self.dataset.num_episodes}")
         if self.env.fps <= 0:
@@ -187,7 +201,9 @@ def make_env(cfg: RecordEnvConfig):
     )
 
 
-def run_expert_episode(env, seed: int, right_side_bias: bool = False, on_step=None) -> tuple[list[dict], bool]:
+def run_expert_episode(
+    env, seed: int, right_side_bias: bool = False, on_step=None
+) -> tuple[list[dict], bool]:
     """Roll out the scripted expert once; returns (frames, success).
 
     A frame is {"observation.image", "observation.state", "action"}: the observation the expert saw and
@@ -241,8 +257,8 @@ def check_root_for_create(root: Path) -> None:
 def check_root_for_resume(root: Path) -> None:
     if not root.exists():
         raise RecordError(
-            f"--resume=true but there is no dataset at {root}. Drop --resume (or pass --resume=false) to create "
-            "a new dataset there, or point --dataset.root at the dataset to append to."
+            f"--resume=true but there is no dataset at {root}. Drop --resume (or pass --resume=false) to "
+            "create a new dataset there, or point --dataset.root at the dataset to append to."
         )
     if not is_dataset_root(root):
         raise RecordError(f"--resume=true but {root} is not a LeRobot dataset (no meta/info.json).")
@@ -273,6 +289,18 @@ def repair_dataset(root: Path) -> list[str]:
     from lerobot.utils.utils import unflatten_dict
 
     actions = []
+    info_path = root / "meta" / "info.json"
+    backup = root / CHECKPOINT_DIR / "info.json"
+    try:
+        load_info(root)
+    except (ValueError, TypeError, KeyError):  # json.JSONDecodeError is a ValueError
+        if not backup.is_file():
+            raise RecordError(
+                f"{info_path} is corrupt and there is no checkpoint copy to restore it from."
+            ) from None
+        shutil.copyfile(backup, info_path)
+        actions.append(f"restored meta/info.json from {CHECKPOINT_DIR}/info.json")
+    remove_empty_staging(root)
     for tmp in [root / "images", *root.glob("tmp*")]:
         if tmp.is_dir():
             shutil.rmtree(tmp)
@@ -296,7 +324,10 @@ def repair_dataset(root: Path) -> list[str]:
     referenced = set()
     complete = []
     for expected_index, row in enumerate(episode_rows):
-        files = [root / info.data_path.format(chunk_index=row["data/chunk_index"], file_index=row["data/file_index"])]
+        files = [
+            root
+            / info.data_path.format(chunk_index=row["data/chunk_index"], file_index=row["data/file_index"])
+        ]
         files += [
             root
             / info.video_path.format(
@@ -326,11 +357,13 @@ def repair_dataset(root: Path) -> list[str]:
                 actions.append(f"removed unreferenced {path.relative_to(root)}")
 
     total_frames = sum(row["length"] for row in complete)
-    if info.total_episodes != len(complete) or info.total_frames != total_frames or actions:
+    counts_differ = info.total_episodes != len(complete) or info.total_frames != total_frames
+    if counts_differ:
         actions.append(
             f"meta/info.json: {info.total_episodes} -> {len(complete)} episodes, "
             f"{info.total_frames} -> {total_frames} frames"
         )
+    if counts_differ or actions:
         info.total_episodes = len(complete)
         info.total_frames = total_frames
         info.splits = {"train": f"0:{len(complete)}"} if complete else {}
@@ -338,14 +371,38 @@ def repair_dataset(root: Path) -> list[str]:
         if complete:
             episode_stats = [
                 unflatten_dict(
-                    {k.removeprefix("stats/"): np.asarray(v) for k, v in row.items() if k.startswith("stats/")}
+                    {
+                        k.removeprefix("stats/"): np.asarray(v)
+                        for k, v in row.items()
+                        if k.startswith("stats/")
+                    }
                 )
                 for row in complete
             ]
             write_stats(aggregate_stats(episode_stats), root)
-        elif (root / "meta" / "stats.json").exists():
-            (root / "meta" / "stats.json").unlink()
+        else:  # nothing complete: back to an empty dataset LeRobotDataset.resume() can append to
+            info.total_tasks = 0
+            write_info(info, root)
+            for path in (root / "meta" / "stats.json", root / "meta" / "tasks.parquet"):
+                path.unlink(missing_ok=True)
+            shutil.rmtree(root / "meta" / "episodes", ignore_errors=True)
     return actions
+
+
+def remove_empty_staging(root: Path) -> None:
+    """LeRobot deletes each episode's staging PNGs under `images/` but leaves the empty folders."""
+    staging = root / "images"
+    if staging.is_dir() and not any(p.is_file() for p in staging.rglob("*")):
+        shutil.rmtree(staging)
+
+
+def save_checkpoint(root: Path) -> None:
+    """Keep a copy of meta/info.json as of now (all episodes complete) for `repair_dataset`."""
+    checkpoint = root / CHECKPOINT_DIR
+    checkpoint.mkdir(exist_ok=True)
+    tmp = checkpoint / "info.json.tmp"
+    shutil.copyfile(root / "meta" / "info.json", tmp)
+    tmp.replace(checkpoint / "info.json")
 
 
 def check_compatible(root: Path, cfg: RecordConfig) -> None:
@@ -429,14 +486,24 @@ class InterruptGuard:
 def record(cfg: RecordConfig) -> Path:
     """Record (or complete, with `cfg.resume`) the dataset; returns its root."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.utils.import_utils import get_safe_default_video_backend
 
     root = resolve_root(cfg.dataset)
-    open_kwargs = {"image_writer_threads": cfg.dataset.image_writer_threads}
+    # Resolve the decoder once: LeRobot probes (and warns about) torchcodec on every create/resume.
+    probe_logger = logging.getLogger("lerobot.utils.import_utils")  # its warning is a long traceback
+    level, probe_logger.level = probe_logger.level, logging.ERROR
+    try:
+        video_backend = get_safe_default_video_backend()
+    finally:
+        probe_logger.setLevel(level)
+    logger.info(f"Video decoding backend for reading the dataset back: {video_backend}")
+    open_kwargs = {"image_writer_threads": cfg.dataset.image_writer_threads, "video_backend": video_backend}
     if cfg.resume:
         check_root_for_resume(root)
         for action in repair_dataset(root):
             logger.warning(f"repaired {root}: {action}")
         check_compatible(root, cfg)
+        save_checkpoint(root)
         ds = LeRobotDataset.resume(cfg.dataset.repo_id, root=root, **open_kwargs)
         camera_info = read_camera_info(root)
         camera_info["recording"]["episodes"] = camera_info["recording"]["episodes"][: ds.meta.total_episodes]
@@ -454,13 +521,16 @@ def record(cfg: RecordConfig) -> Path:
         ds = LeRobotDataset.create(
             cfg.dataset.repo_id,
             fps=cfg.env.fps,
-            features=build_features(cfg.env.observation_height, cfg.env.observation_width, cfg.dataset.use_videos),
+            features=build_features(
+                cfg.env.observation_height, cfg.env.observation_width, cfg.dataset.use_videos
+            ),
             root=root,
             robot_type=ROBOT_TYPE,
             use_videos=cfg.dataset.use_videos,
             **open_kwargs,
         )
         write_camera_info(root, camera_info)
+        save_checkpoint(root)
 
     start = ds.meta.total_episodes
     skipped_total = []
@@ -469,7 +539,9 @@ def record(cfg: RecordConfig) -> Path:
     try:
         with InterruptGuard() as guard:
             for episode_index in range(start, cfg.dataset.num_episodes):
-                frames, seed, skipped = _successful_episode(env, cfg, episode_index, bar, ds.meta.total_frames)
+                frames, seed, skipped = _successful_episode(
+                    env, cfg, episode_index, bar, ds.meta.total_frames
+                )
                 skipped_total += skipped
                 with guard.critical():
                     for frame in frames:
@@ -481,14 +553,15 @@ def record(cfg: RecordConfig) -> Path:
                         {"episode_index": episode_index, "seed": seed, "skipped_seeds": skipped}
                     )
                     write_camera_info(root, camera_info)
+                    save_checkpoint(root)
                 bar.update(1)
                 bar.set_postfix(frames=ds.meta.total_frames, skipped=len(skipped_total))
                 if episode_index + 1 < cfg.dataset.num_episodes:
                     ds = LeRobotDataset.resume(cfg.dataset.repo_id, root=root, **open_kwargs)
     except KeyboardInterrupt:
         logger.warning(
-            f"Interrupted: the episode in progress is dropped; {ds.meta.total_episodes} episodes are saved in "
-            f"{root}. Rerun with --resume=true to record the rest."
+            f"Interrupted: the episode in progress is dropped; {ds.meta.total_episodes} episodes are saved "
+            f"in {root}. Rerun with --resume=true to record the rest."
         )
         raise
     finally:
@@ -497,6 +570,8 @@ def record(cfg: RecordConfig) -> Path:
         if ds.writer is not None and ds.has_pending_frames():
             ds.clear_episode_buffer()
         ds.finalize()
+        remove_empty_staging(root)
+    shutil.rmtree(root / CHECKPOINT_DIR, ignore_errors=True)  # complete: nothing left to repair
     if skipped_total:
         logger.warning(f"Skipped {len(skipped_total)} failed expert runs (seeds {skipped_total}).")
 
@@ -512,7 +587,7 @@ def _successful_episode(env, cfg: RecordConfig, episode_index: int, bar, frames_
 
         def on_step(n, seed=seed):
             if n % 25 == 0:
-                bar.set_postfix(frames=frames_before + n, episode_seed=seed, skipped=len(skipped))
+                bar.set_postfix(frames=frames_before + n, seed=str(seed), skipped=len(skipped))
 
         frames, success = run_expert_episode(env, seed, cfg.expert.right_side_bias, on_step=on_step)
         if success:

@@ -1,0 +1,254 @@
+"""`lerobot-tairnn-record`: real env, real expert, real LeRobot datasets reopened with `LeRobotDataset`."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")  # a broken local dataset must fail, not try the Hub
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata  # noqa: E402
+from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
+
+from lerobot_tairnn.camera_info import camera_pose_from_dataset, read_camera_info  # noqa: E402
+from lerobot_tairnn.record import (  # noqa: E402
+    CHECKPOINT_DIR,
+    POSE_NAMES,
+    TASK_DESCRIPTION,
+    main,
+    repair_dataset,
+)
+
+REPO_ID = "local/test_forceps_record"
+SEED = 3
+CLI = shutil.which("lerobot-tairnn-record") or str(Path(sys.executable).parent / "lerobot-tairnn-record")
+ENV = {**os.environ, "MUJOCO_GL": os.environ["MUJOCO_GL"], "HF_HUB_OFFLINE": "1"}
+
+
+def cli_args(root: Path, num_episodes: int, *extra: str) -> list[str]:
+    return [
+        f"--dataset.repo_id={REPO_ID}",
+        f"--dataset.root={root}",
+        f"--dataset.num_episodes={num_episodes}",
+        f"--seed={SEED}",
+        *extra,
+    ]
+
+
+def saved_episodes(root: Path) -> int:
+    """Episodes the recorder has checkpointed (it lists them in camera_info.json after finalize)."""
+    try:
+        return len(read_camera_info(root)["recording"]["episodes"])
+    except (TypeError, KeyError, json.JSONDecodeError, FileNotFoundError):
+        return 0
+
+
+def start_recorder(root: Path, num_episodes: int) -> subprocess.Popen:
+    return subprocess.Popen(
+        [CLI, *cli_args(root, num_episodes)],
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+def wait_for_episodes(proc: subprocess.Popen, root: Path, count: int, timeout_s: float = 120) -> None:
+    deadline = time.monotonic() + timeout_s
+    while saved_episodes(root) < count:
+        if proc.poll() is not None:
+            pytest.fail(f"recorder exited early ({proc.returncode}):\n{proc.stdout.read()[-3000:]}")
+        if time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail("recorder saved no episode in time")
+        time.sleep(0.05)
+
+
+def trajectories(ds: LeRobotDataset) -> dict[int, dict[str, np.ndarray]]:
+    table = ds.hf_dataset.with_format(None).data.table
+    episode_index = table.column("episode_index").to_numpy()
+    out = {}
+    for key in ("observation.state", "action"):
+        values = np.asarray(table.column(key).to_pylist(), dtype=np.float32)
+        for ep in np.unique(episode_index):
+            out.setdefault(int(ep), {})[key] = values[episode_index == ep]
+    return out
+
+
+def file_snapshot(root: Path) -> dict[str, tuple[int, int]]:
+    return {str(p.relative_to(root)): (p.stat().st_size, p.stat().st_mtime_ns) for p in root.rglob("*")}
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory) -> tuple[Path, str]:
+    """Two episodes recorded through the installed console script."""
+    root = tmp_path_factory.mktemp("record") / "ds"
+    proc = subprocess.run([CLI, *cli_args(root, 2)], env=ENV, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
+    return root, proc.stdout
+
+
+def test_dataset_layout(recorded):
+    root, stdout = recorded
+    assert f'LeRobotDataset("{REPO_ID}", root="{root}")' in stdout
+    assert "episodes: 2" in stdout
+    ds = LeRobotDataset(REPO_ID, root=root)
+    assert ds.num_episodes == 2 and ds.fps == 18 and ds.meta.robot_type == "forceps_sim"
+    image = ds.features["observation.image"]
+    assert image["dtype"] == "video"  # the recorder's default (see bench_image_storage.py)
+    assert tuple(image["shape"]) == (64, 64, 3) and image["names"] == ["height", "width", "channels"]
+    for key in ("observation.state", "action"):
+        assert ds.features[key]["dtype"] == "float32"
+        assert tuple(ds.features[key]["shape"]) == (7,) and ds.features[key]["names"] == POSE_NAMES
+    item = ds[0]
+    assert item["observation.image"].shape == (3, 64, 64)
+    assert item["task"] == TASK_DESCRIPTION
+    assert not (root / CHECKPOINT_DIR).exists() and not (root / "images").exists()
+
+
+def test_action_is_the_commanded_next_pose(recorded):
+    ds = LeRobotDataset(REPO_ID, root=recorded[0])
+    for episode in trajectories(ds).values():
+        state, action = episode["observation.state"], episode["action"]
+        assert len(state) > 10
+        position_error_m = np.abs(action[:-1, :3] - state[1:, :3]).max()
+        assert position_error_m < 1e-3, f"action[t] is {position_error_m * 1e3:.2f} mm from state[t+1]"
+        # Quaternions: q and -q are the same rotation.
+        dot = np.abs((action[:-1, 3:] * state[1:, 3:]).sum(axis=1))
+        assert dot.min() > 0.999
+        assert np.abs(action[:-1, :3] - state[:-1, :3]).max() > 0  # the expert does move the tool
+
+
+def test_camera_info(recorded):
+    root = recorded[0]
+    pose = camera_pose_from_dataset(LeRobotDatasetMetadata(REPO_ID, root=root))
+    assert pose == camera_pose_from_dataset(root)
+    assert len(pose) == 7 and all(isinstance(v, float) for v in pose)
+    assert np.linalg.norm(pose[3:]) == pytest.approx(1.0, abs=1e-6)
+
+    import gym_forceps  # noqa: F401
+    import gymnasium as gym
+
+    env = gym.make("gym_forceps/ForcepsPickPlace-v0", obs_height=64, obs_width=64, distractors="paper")
+    expected = env.unwrapped.camera_pose()
+    env.close()
+    info = read_camera_info(root)
+    assert pose == pytest.approx(expected["position"] + expected["quaternion_wxyz"])
+    assert np.allclose(info["camera"]["intrinsics"], expected["intrinsics"])
+    assert info["env"]["task"] == "ForcepsPickPlace-v0" and info["env"]["distractors"] == "paper"
+    assert [e["episode_index"] for e in info["recording"]["episodes"]] == [0, 1]
+    assert camera_pose_from_dataset(root.parent) is None  # not a dataset: no pose
+
+
+def test_existing_dataset_without_resume_is_left_intact(recorded):
+    root = recorded[0]
+    before = file_snapshot(root)
+    with pytest.raises(SystemExit, match="already holds a LeRobot dataset"):
+        main(cli_args(root, 3))
+    assert file_snapshot(root) == before
+    assert LeRobotDataset(REPO_ID, root=root).num_episodes == 2
+
+
+@pytest.mark.parametrize(
+    "flag, message",
+    [
+        ("--env.observation_height=32", "shape"),
+        ("--env.fps=10", "fps"),
+        ("--dataset.use_videos=false", "use_videos"),
+        ("--env.distractors=strong", "distractors"),
+    ],
+)
+def test_resume_with_other_settings_is_refused(recorded, flag, message):
+    root = recorded[0]
+    before = file_snapshot(root)
+    with pytest.raises(SystemExit, match=message):
+        main(cli_args(root, 3, "--resume=true", flag))
+    assert file_snapshot(root) == before
+
+
+def test_bad_roots(tmp_path):
+    with pytest.raises(SystemExit, match="Drop --resume"):
+        main(cli_args(tmp_path / "missing", 1, "--resume=true"))
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "notes.txt").write_text("not a dataset")
+    with pytest.raises(SystemExit, match="not a LeRobot dataset"):
+        main(cli_args(tmp_path / "junk", 1))
+    with pytest.raises(SystemExit, match="not a LeRobot dataset"):
+        main(cli_args(tmp_path / "junk", 1, "--resume=true"))
+    assert (tmp_path / "junk" / "notes.txt").read_text() == "not a dataset"
+
+
+def test_sigkill_then_resume_completes_identically(recorded, tmp_path):
+    """A hard kill after the first episode keeps it; --resume appends the rest with the same seeds."""
+    root = tmp_path / "killed"
+    proc = start_recorder(root, num_episodes=4)
+    wait_for_episodes(proc, root, 1)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    proc.stdout.close()
+
+    kept = LeRobotDataset(REPO_ID, root=root)
+    assert kept.num_episodes >= 1
+    kept[len(kept) - 1]
+
+    main(cli_args(root, 2, "--resume=true"))
+    resumed = LeRobotDataset(REPO_ID, root=root)
+    assert resumed.num_episodes == 2
+    reference = trajectories(LeRobotDataset(REPO_ID, root=recorded[0]))
+    got = trajectories(resumed)
+    for ep in (0, 1):  # same --seed, other process, resumed half way: identical states and actions
+        for key in ("observation.state", "action"):
+            np.testing.assert_array_equal(got[ep][key], reference[ep][key])
+    # The camera info survives LeRobot's own writes on resume and lists the same episode seeds.
+    assert (
+        read_camera_info(root)["recording"]["episodes"]
+        == read_camera_info(recorded[0])["recording"]["episodes"]
+    )
+    assert camera_pose_from_dataset(resumed.meta) == camera_pose_from_dataset(recorded[0])
+
+
+def test_ctrl_c_keeps_saved_episodes(tmp_path):
+    root = tmp_path / "interrupted"
+    proc = start_recorder(root, num_episodes=5)
+    wait_for_episodes(proc, root, 1)
+    proc.send_signal(signal.SIGINT)
+    output, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130, output[-3000:]
+    assert "Rerun with --resume=true" in output
+    ds = LeRobotDataset(REPO_ID, root=root)
+    assert 1 <= ds.num_episodes < 5
+    assert repair_dataset(root) == []  # a graceful stop leaves nothing to repair
+
+
+def test_repair_after_kill_inside_save_episode(recorded, tmp_path):
+    """Recreate what a kill in episode 1's save_episode() leaves, and check the repair keeps episode 0."""
+    root = tmp_path / "torn"
+    shutil.copytree(recorded[0], root)
+    ep0_frames = LeRobotDataset(REPO_ID, root=root).meta.episodes[0]["length"]
+    info = json.loads((root / "meta" / "info.json").read_text())
+    # The checkpoint copy as of episode 0; then episode 1's files half written and info.json torn.
+    (root / CHECKPOINT_DIR).mkdir()
+    (root / CHECKPOINT_DIR / "info.json").write_text(
+        json.dumps({**info, "total_episodes": 1, "total_frames": ep0_frames})
+    )
+    (root / "meta" / "episodes" / "chunk-000" / "file-001.parquet").unlink()  # never flushed
+    data_1 = root / "data" / "chunk-000" / "file-001.parquet"
+    data_1.write_bytes(data_1.read_bytes()[:-100])  # no footer
+    (root / "meta" / "info.json").write_text('{"codebase_version": "v3.0", "fp')
+    (root / "images" / "observation.image" / "episode-000002").mkdir(parents=True)
+    (root / "tmpabc123").mkdir()
+
+    actions = repair_dataset(root)
+    assert any("restored meta/info.json" in a for a in actions), actions
+    ds = LeRobotDataset(REPO_ID, root=root)
+    assert ds.num_episodes == 1 and len(ds) == ep0_frames
+    assert ds.meta.stats["action"]["count"][0] == ep0_frames
+    assert not data_1.exists() and not (root / "images").exists() and not (root / "tmpabc123").exists()
+    assert repair_dataset(root) == []
