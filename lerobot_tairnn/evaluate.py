@@ -208,7 +208,10 @@ def env_shape_from_config(cfg: Any) -> dict[str, int]:
 
 def check_features(cfg: Any, env_features: dict[str, tuple]) -> None:
     """Raise CheckpointError if a policy input/output is missing from the env or has another shape."""
-    wanted = {**dict(getattr(cfg, "input_features", {}) or {}), **dict(getattr(cfg, "output_features", {}) or {})}
+    wanted = {
+        **dict(getattr(cfg, "input_features", {}) or {}),
+        **dict(getattr(cfg, "output_features", {}) or {}),
+    }
     for name, feature in wanted.items():
         if name not in env_features:
             raise CheckpointError(
@@ -247,12 +250,17 @@ def load_policy(path: str, device: str = "cpu") -> tuple[Any, Callable, Callable
 
 
 def make_envs(
-    n: int, distractors: str, steps: int, height: int = 64, width: int = 64, fps: float = 18.0, action_dim: int = 7
+    n: int,
+    distractors: str,
+    steps: int,
+    height: int = 64,
+    width: int = 64,
+    fps: float = 18.0,
+    action_dim: int = 7,
 ) -> list:
     """`n` independent forceps approach envs (plain gym envs: each is reset with its own area and seed)."""
-    import gymnasium as gym
-
     import gym_forceps  # noqa: F401  (registers the gym ids)
+    import gymnasium as gym
 
     if distractors not in DISTRACTOR_LEVELS:
         raise ValueError(f"--env.distractors must be one of {DISTRACTOR_LEVELS}, got {distractors!r}")
@@ -392,8 +400,11 @@ def run_batch(
         if env_min[i] is not None and abs(float(env_min[i]) - metrics["min_distance_mm"]) > 1e-3:
             logging.warning(
                 "trial %s/%d: env min_distance_mm %.3f differs from the curve's %.3f",
-                spec.area, spec.trial_index, float(env_min[i]), metrics["min_distance_mm"],
-            )  # fmt: skip
+                spec.area,
+                spec.trial_index,
+                float(env_min[i]),
+                metrics["min_distance_mm"],
+            )
         points_i = (
             np.stack([p[i] for p in points_per_step]) if all(p is not None for p in points_per_step) else None
         )
@@ -406,7 +417,9 @@ def run_batch(
                 "steps_to_min": metrics["steps_to_min"],
                 "success": bool(success_any[i]),
                 "env_min_distance_mm": None if env_min[i] is None else round(float(env_min[i]), 4),
-                "env_steps_to_min_distance": None if env_steps_to_min[i] is None else int(env_steps_to_min[i]),
+                "env_steps_to_min_distance": None
+                if env_steps_to_min[i] is None
+                else int(env_steps_to_min[i]),
                 "sphere_position_m": np.round(initial[i]["sphere_m"], 6).tolist(),
                 "initial_tool_tip_m": np.round(initial[i]["tool_tip_m"], 6).tolist(),
                 "initial_distance_mm": round(initial[i]["distance_mm"], 4),
@@ -494,7 +507,9 @@ def evaluate_policy(
     frames_wanted = {area: save_frames for area in AREAS}
     trials: list[dict] = []
     try:
-        with tqdm(total=len(specs), desc=f"eval {model} ({distractors})", unit="trial", disable=not progress) as bar:
+        with tqdm(
+            total=len(specs), desc=f"eval {model} ({distractors})", unit="trial", disable=not progress
+        ) as bar:
             for b in range(0, len(specs), batch_size):
                 chunk = specs[b : b + batch_size]
                 keep = []
@@ -502,9 +517,16 @@ def evaluate_policy(
                     keep.append(frames_wanted[spec.area])
                     frames_wanted[spec.area] = False
                 chunk_trials, saved = run_batch(
-                    policy, envs, chunk, steps, preprocessor, postprocessor,
-                    env_preprocessor, env_postprocessor, keep,
-                )  # fmt: skip
+                    policy,
+                    envs,
+                    chunk,
+                    steps,
+                    preprocessor,
+                    postprocessor,
+                    env_preprocessor,
+                    env_postprocessor,
+                    keep,
+                )
                 trials.extend(chunk_trials)
                 for i, arrays in saved.items():
                     (output_dir / "frames").mkdir(exist_ok=True)
@@ -531,7 +553,7 @@ def evaluate_policy(
         "device": device,
         "wall_s": round(wall_s, 3),
         "trials_per_s": round(len(specs) / wall_s, 4),
-        "machine": f"{platform.platform()}, {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs",
+        "machine": f"{platform.platform()}, {platform.machine()}, {os.cpu_count()} CPUs",
     }
     (output_dir / "run_info.json").write_text(json.dumps(run_info, indent=2))
     return table
@@ -577,7 +599,7 @@ def evaluate_checkpoint(cfg: ForcepsEvalConfig, progress: bool = True) -> dict[s
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s", force=True)
     cfg = draccus.parse(ForcepsEvalConfig, args=argv)
     logging.info("eval config: %s", json.dumps(asdict(cfg), default=str))
     try:

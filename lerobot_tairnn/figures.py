@@ -29,6 +29,7 @@ from lerobot_tairnn.trial_stats import AREAS, SUCCESS_RADIUS_MM  # noqa: E402
 MODEL_COLORS = {"sarnn": "tab:blue", "tairnn": "tab:orange"}
 MODEL_TITLES = {"sarnn": "Conventional model (SARNN)", "tairnn": "Proposed model (TAIRNN)"}
 DPI = 90
+MAX_PNG_BYTES = 190_000  # keep figures small enough to commit and to embed in the report
 
 
 def load_run(eval_dir: str | Path) -> dict[str, Any]:
@@ -36,7 +37,9 @@ def load_run(eval_dir: str | Path) -> dict[str, Any]:
     eval_dir = Path(eval_dir)
     table_path = eval_dir / "table1.json"
     if not table_path.is_file():
-        raise FileNotFoundError(f"{table_path} not found: run lerobot-tairnn-eval --output_dir={eval_dir} first")
+        raise FileNotFoundError(
+            f"{table_path} not found: run lerobot-tairnn-eval --output_dir={eval_dir} first"
+        )
     table = json.loads(table_path.read_text())
     frames = {}
     for area in AREAS:
@@ -66,8 +69,15 @@ def _label(model: str) -> str:
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
+    """Save a PNG; one over MAX_PNG_BYTES (noisy camera frames) is re-saved with a 256-colour palette."""
     fig.savefig(path, dpi=DPI, bbox_inches="tight")
     plt.close(fig)
+    if path.stat().st_size > MAX_PNG_BYTES:
+        from PIL import Image
+
+        with Image.open(path) as img:
+            quantized = img.convert("RGB").quantize(colors=256)
+        quantized.save(path, optimize=True)
     return path
 
 
@@ -75,12 +85,13 @@ def plot_trajectories(runs: Mapping[str, Mapping], area: str, path: Path) -> Pat
     """Fig. 5: 3-D tool-tip trajectories of both models from the same start, with the 10 mm target sphere."""
     fig = plt.figure(figsize=(5.2, 4.4))
     ax = fig.add_subplot(projection="3d")
-    sphere = None
+    sphere, extent = None, []
     for model, run in runs.items():
         arrays = run["frames"][area]
         tip_mm = np.asarray(arrays["tool_tip_m"], dtype=float) * 1000.0
         sphere = np.asarray(arrays["sphere_position_m"], dtype=float) * 1000.0
         color = MODEL_COLORS.get(model)
+        extent.append(tip_mm)
         ax.plot(tip_mm[:, 0], tip_mm[:, 1], tip_mm[:, 2], color=color, lw=2, label=_label(model))
         ax.scatter(*tip_mm[0], color=color, marker="o", s=25)
         ax.scatter(*tip_mm[-1], color=color, marker="x", s=35)
@@ -91,8 +102,13 @@ def plot_trajectories(runs: Mapping[str, Mapping], area: str, path: Path) -> Pat
             sphere[0] + r * np.cos(u) * np.sin(v),
             sphere[1] + r * np.sin(u) * np.sin(v),
             sphere[2] + r * np.cos(v),
-            color="lightskyblue", alpha=0.35, linewidth=0,
-        )  # fmt: skip
+            color="lightskyblue",
+            alpha=0.35,
+            linewidth=0,
+        )
+        extent += [sphere[None] - r, sphere[None] + r]
+    points = np.concatenate(extent)
+    ax.set_box_aspect(np.maximum(np.ptp(points, axis=0), 1.0))  # true proportions: the sphere looks round
     ax.set_xlabel("x [mm]")
     ax.set_ylabel("y [mm]")
     ax.set_zlabel("z [mm]")
@@ -140,7 +156,9 @@ def plot_attention_points(runs: Mapping[str, Mapping], area: str, path: Path, n_
             ax = axes[row][col]
             ax.imshow(frames[t])
             if points is not None:
-                ax.scatter(points[t, :, 0] * w, points[t, :, 1] * h, s=14, c="blue", edgecolors="white", lw=0.6)
+                ax.scatter(
+                    points[t, :, 0] * w, points[t, :, 1] * h, s=14, c="blue", edgecolors="white", lw=0.6
+                )
             ax.set_xlim(-0.5, w - 0.5)
             ax.set_ylim(h - 0.5, -0.5)
             ax.set_xticks([])
@@ -259,7 +277,9 @@ def make_figures(
     area = pick_area(list(loaded.values()), area)
     seeds = {m: first_trial(r["table"], area)["seed"] for m, r in loaded.items()}
     if len(set(seeds.values())) > 1:
-        logging.warning("the runs used different seeds for area %s (%s): not the same initial state", area, seeds)
+        logging.warning(
+            "the runs used different seeds for area %s (%s): not the same initial state", area, seeds
+        )
     out = {
         "fig5": plot_trajectories(loaded, area, output_dir / "fig5_trajectories.png"),
         "fig6": plot_distance(loaded, area, output_dir / "fig6_distance.png"),
@@ -274,7 +294,9 @@ def make_figures(
     return out
 
 
-def plot_data_efficiency(rows: Sequence[Mapping[str, Any]], path: str | Path, distractors: str = "paper") -> Path:
+def plot_data_efficiency(
+    rows: Sequence[Mapping[str, Any]], path: str | Path, distractors: str = "paper"
+) -> Path:
     """Success rate and minimum distance vs number of demonstrations, one line per model.
 
     `rows`: dicts with "model", "demos", "distractors" and "table" (a table1.json dict).
@@ -283,15 +305,31 @@ def plot_data_efficiency(rows: Sequence[Mapping[str, Any]], path: str | Path, di
     fig, (ax_s, ax_d) = plt.subplots(1, 2, figsize=(8.4, 3.2))
     models = sorted({r["model"] for r in rows})
     for model in models:
-        sel = sorted((r for r in rows if r["model"] == model and r["distractors"] == distractors), key=lambda r: r["demos"])
+        sel = sorted(
+            (r for r in rows if r["model"] == model and r["distractors"] == distractors),
+            key=lambda r: r["demos"],
+        )
         if not sel:
             continue
         demos = [r["demos"] for r in sel]
         color = MODEL_COLORS.get(model)
-        ax_s.plot(demos, [100 * r["table"]["overall"]["success_rate"] for r in sel], "o-", color=color, label=model.upper())
+        ax_s.plot(
+            demos,
+            [100 * r["table"]["overall"]["success_rate"] for r in sel],
+            "o-",
+            color=color,
+            label=model.upper(),
+        )
         d = [r["table"]["overall"]["min_distance_mm"] for r in sel]
-        ax_d.errorbar(demos, [x["mean"] for x in d], yerr=[x["sd"] for x in d], fmt="o-", color=color, capsize=3,
-                      label=model.upper())  # fmt: skip
+        ax_d.errorbar(
+            demos,
+            [x["mean"] for x in d],
+            yerr=[x["sd"] for x in d],
+            fmt="o-",
+            color=color,
+            capsize=3,
+            label=model.upper(),
+        )
     ax_s.axhline(80, color="gray", ls="--", lw=1, label="target 80 %")
     ax_d.axhspan(0, SUCCESS_RADIUS_MM, color="lightskyblue", alpha=0.4)
     for ax, label in ((ax_s, "success rate [%]"), (ax_d, "min distance [mm]")):
@@ -307,14 +345,16 @@ def plot_data_efficiency(rows: Sequence[Mapping[str, Any]], path: str | Path, di
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--sarnn", required=True, help="lerobot-tairnn-eval output dir of the SARNN model")
     parser.add_argument("--tairnn", required=True, help="lerobot-tairnn-eval output dir of the TAIRNN model")
     parser.add_argument("--output_dir", required=True, help="where the figures and videos go")
     parser.add_argument("--area", default="II", choices=AREAS, help="initial area of the trial shown")
     parser.add_argument("--step", type=int, default=None, help="step shown in Fig. 8 (default: a quarter in)")
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s", force=True)
     out = make_figures({"sarnn": args.sarnn, "tairnn": args.tairnn}, args.output_dir, args.area, args.step)
     for name, path in out.items():
         print(f"{name}: {path}")

@@ -307,7 +307,8 @@ def s_curve(step: int, warmup_steps: int) -> float:
 
 def check_finite(batch: dict[str, Tensor], keys: tuple[str, ...]) -> None:
     for key in keys:
-        if key in batch and not torch.isfinite(batch[key]).all():
+        value = batch.get(key)
+        if isinstance(value, Tensor) and not torch.isfinite(value).all():
             raise ValueError(
                 f"'{key}' contains NaN or inf. Check the dataset (or the sensor/env feeding the policy); "
                 "LeRobot's normalisation cannot repair non-finite values."

@@ -149,9 +149,15 @@ def table1_markdown(table: Mapping[str, Any], title: str | None = None) -> str:
         + " |"
     )
     lines.append(
-        "| Success rate (< 10 mm at any step) | " + " | ".join(format_rate(s["success_rate"]) for s in stats) + " |"
+        "| Success rate (< 10 mm at any step) | "
+        + " | ".join(format_rate(s["success_rate"]) for s in stats)
+        + " |"
     )
     ns = sorted({s["n"] for s in stats[:-1]})
     n_text = "/".join(str(n) for n in ns)
-    lines += ["", f"Note: values are mean ± sample SD over n={n_text} trials per area ({table['overall']['n']} overall)."]
+    lines += [
+        "",
+        f"Note: values are mean ± sample SD over n={n_text} trials per area "
+        f"({table['overall']['n']} overall).",
+    ]
     return "\n".join(lines) + "\n"

@@ -1,0 +1,632 @@
+"""`make demo`: record, train SARNN and TAIRNN, evaluate them as in the paper, draw figures, write a report.
+
+    python -m lerobot_tairnn.demo [--output_dir outputs/demo] [--trials_per_area 10] [--force]
+
+Stages (each is reused when its output is already complete, unless --force):
+    1. record   the default 15-episode dataset (lerobot-tairnn-record) -> <out>/data
+                (a partial dataset is completed with --resume=true)
+    2. train    SARNN and TAIRNN with the stock lerobot-train and configs/train_<model>_quick.json
+                -> <out>/train/<model> (a partial run resumes from its last checkpoint)
+    3. eval     both models under distractors paper -> <out>/<model>/table1.json (with frames for the
+                figures), and none / strong -> <out>/<model>-<distractors>/table1.json
+    4. figures  Figs. 5-8 and rollout videos -> <out>/figures/
+    5. report   <out>/report.md: Table I beside the paper's numbers, success rates, figures, the
+                disturbance comparison, the machine, the date and the wall time of every stage.
+
+The library functions here (`record_dataset`, `train_policy`, `evaluate_model`, ...) are shared with
+`lerobot_tairnn.study`.
+"""
+
+import argparse
+import datetime as dt
+import json
+import logging
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from lerobot_tairnn import trial_stats
+from lerobot_tairnn.trial_stats import AREAS, PAPER_TABLE1
+
+MODELS = ("sarnn", "tairnn")
+DISTRACTOR_LEVELS = ("none", "paper", "strong")
+REPO_ROOT = Path(__file__).resolve().parent.parent
+CONFIG_DIR = REPO_ROOT / "configs"
+STAGES_FILE = "stages.json"
+FIGURE_FILES = (
+    "fig5_trajectories.png",
+    "fig6_distance.png",
+    "fig7_attention_points.png",
+    "fig8_attention_maps.png",
+)
+
+log = logging.getLogger("lerobot_tairnn.demo")
+
+
+# ---------------------------------------------------------------------------------------------- helpers
+
+
+def console_script(name: str) -> str:
+    """Path of a console script of this environment (beside the running python), else from PATH."""
+    beside = Path(sys.executable).parent / name
+    if beside.is_file():
+        return str(beside)
+    found = shutil.which(name)
+    if found is None:
+        raise FileNotFoundError(f"{name} not found; install the project (pip install -e .) in this env")
+    return found
+
+
+def run_command(cmd: Sequence[str], log_path: Path | None = None) -> None:
+    """Run a command with its output (progress bars included) on this terminal; raise on failure."""
+    log.info("$ %s", " ".join(cmd))
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    result = subprocess.run(list(cmd), env=env, check=False)
+    if result.returncode != 0:
+        raise RuntimeError(f"command failed with exit code {result.returncode}: {' '.join(cmd)}")
+
+
+class StageTimer:
+    """Wall time and status of each stage, kept in `<out>/stages.json` so a reused stage still reports the
+    time it took when it ran."""
+
+    def __init__(self, output_dir: Path):
+        self.path = output_dir / STAGES_FILE
+        self.stages: dict[str, dict] = json.loads(self.path.read_text()) if self.path.is_file() else {}
+        self.ran: dict[str, str] = {}
+
+    def run(self, name: str, fn: Callable[[], str]) -> str:
+        """Run stage `fn` (returns "ran" or "reused") and record its wall time when it ran."""
+        log.info("==> stage %s", name)
+        start = time.perf_counter()
+        status = fn()
+        wall_s = time.perf_counter() - start
+        self.ran[name] = status
+        if status == "ran" or name not in self.stages:
+            self.stages[name] = {
+                "wall_s": round(wall_s, 1),
+                "finished": dt.datetime.now().isoformat(timespec="seconds"),
+            }
+        self.stages[name]["status"] = status
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path.write_text(json.dumps(self.stages, indent=2))
+        log.info("<== stage %s %s in %.1f s", name, status, wall_s)
+        return status
+
+
+# ------------------------------------------------------------------------------------------- recording
+
+
+def dataset_episodes(root: Path) -> int:
+    """Episodes of the LeRobot dataset at `root` (0 when there is none)."""
+    info = Path(root) / "meta" / "info.json"
+    if not info.is_file():
+        return 0
+    return int(json.loads(info.read_text()).get("total_episodes", 0))
+
+
+def record_dataset(
+    root: Path, num_episodes: int, seed: int = 0, force: bool = False, repo_id: str | None = None
+) -> str:
+    """Record `num_episodes` expert demonstrations at `root`; complete a partial dataset, reuse a full one."""
+    root = Path(root)
+    if force and root.exists():
+        shutil.rmtree(root)
+    have = dataset_episodes(root)
+    if have >= num_episodes:
+        log.info("dataset %s already holds %d episodes: reused", root, have)
+        return "reused"
+    cmd = [
+        console_script("lerobot-tairnn-record"),
+        f"--dataset.repo_id={repo_id or f'local/forceps{num_episodes}'}",
+        f"--dataset.root={root}",
+        f"--dataset.num_episodes={num_episodes}",
+        f"--seed={seed}",
+    ]
+    if root.exists():
+        cmd.append("--resume=true")
+    run_command(cmd)
+    return "ran"
+
+
+# -------------------------------------------------------------------------------------------- training
+
+
+def checkpoint_path(train_dir: Path) -> Path:
+    """The final checkpoint folder lerobot-train writes (`checkpoints/last/pretrained_model`)."""
+    return Path(train_dir) / "checkpoints" / "last" / "pretrained_model"
+
+
+def configured_steps(config_path: Path) -> int | None:
+    """Training steps set in a train config json (None when it leaves LeRobot's default)."""
+    steps = json.loads(Path(config_path).read_text()).get("steps")
+    return int(steps) if steps is not None else None
+
+
+def last_checkpoint_step(train_dir: Path) -> int | None:
+    """Step of the `last` checkpoint of a training run, None when it has none."""
+    last = Path(train_dir) / "checkpoints" / "last"
+    if not (last / "pretrained_model" / "config.json").is_file():
+        return None
+    try:
+        return int(last.resolve().name)
+    except ValueError:
+        steps = json.loads((last / "pretrained_model" / "train_config.json").read_text()).get("steps")
+        return int(steps) if steps is not None else None
+
+
+def training_complete(train_dir: Path, config_path: Path) -> bool:
+    """Whether the run at `train_dir` reached the configured number of steps."""
+    step = last_checkpoint_step(train_dir)
+    if step is None:
+        return False
+    wanted = configured_steps(config_path)
+    if wanted is None:
+        wanted = json.loads((checkpoint_path(train_dir) / "train_config.json").read_text()).get("steps", step)
+    return step >= int(wanted)
+
+
+def train_config_path(model: str, config_dir: Path | None = None) -> Path:
+    """`configs/train_<model>_quick.json` (or the same name under `config_dir`)."""
+    return Path(config_dir or CONFIG_DIR) / f"train_{model}_quick.json"
+
+
+def train_policy(
+    model: str,
+    data_root: Path,
+    train_dir: Path,
+    config_path: Path | None = None,
+    force: bool = False,
+    repo_id: str = "local/forceps15",
+) -> str:
+    """Train `model` with the stock lerobot-train; reuse a finished run, resume a partial one."""
+    train_dir = Path(train_dir)
+    config_path = Path(config_path or train_config_path(model))
+    if not config_path.is_file():
+        raise FileNotFoundError(f"train config {config_path} not found")
+    if force and train_dir.exists():
+        shutil.rmtree(train_dir)
+    if training_complete(train_dir, config_path):
+        log.info("%s already trained at %s: reused", model, checkpoint_path(train_dir))
+        return "reused"
+    if last_checkpoint_step(train_dir) is not None:
+        resume_config = checkpoint_path(train_dir) / "train_config.json"
+        log.info("resuming %s from %s", model, resume_config)
+        run_command([console_script("lerobot-train"), f"--config_path={resume_config}", "--resume=true"])
+    else:
+        if train_dir.exists():  # a run killed before its first checkpoint: start over
+            shutil.rmtree(train_dir)
+        train_dir.parent.mkdir(parents=True, exist_ok=True)
+        run_command(
+            [
+                console_script("lerobot-train"),
+                f"--config_path={config_path}",
+                f"--dataset.repo_id={repo_id}",
+                f"--dataset.root={data_root}",
+                f"--output_dir={train_dir}",
+            ]
+        )
+    if not training_complete(train_dir, config_path):
+        raise RuntimeError(
+            f"lerobot-train finished but {checkpoint_path(train_dir)} is not the final checkpoint"
+        )
+    return "ran"
+
+
+# ------------------------------------------------------------------------------------------ evaluation
+
+
+def evaluation_complete(
+    eval_dir: Path,
+    checkpoint: Path,
+    distractors: str,
+    trials_per_area: int,
+    seed: int,
+    steps: int,
+    save_frames: bool,
+) -> bool:
+    """Whether `eval_dir` holds an evaluation of this checkpoint with these settings, newer than it."""
+    table, info = Path(eval_dir) / "table1.json", Path(eval_dir) / "run_info.json"
+    if not (table.is_file() and info.is_file()):
+        return False
+    run = json.loads(info.read_text())
+    same = (
+        run.get("checkpoint") == str(checkpoint)
+        and run.get("distractors") == distractors
+        and run.get("trials_per_area") == trials_per_area
+        and run.get("seed") == seed
+        and run.get("steps") == steps
+    )
+    weights = Path(checkpoint) / "model.safetensors"
+    fresh = not weights.exists() or table.stat().st_mtime >= weights.stat().st_mtime
+    frames_ok = not save_frames or all((Path(eval_dir) / "frames" / f"{a}.npz").is_file() for a in AREAS)
+    return same and fresh and frames_ok
+
+
+def evaluate_model(
+    checkpoint: Path,
+    eval_dir: Path,
+    distractors: str,
+    trials_per_area: int,
+    seed: int = 0,
+    steps: int = 100,
+    save_frames: bool = False,
+    batch_size: int = 10,
+    force: bool = False,
+) -> str:
+    """Run the evaluator in this process (no interpreter start-up per run); reuse a matching result."""
+    from lerobot_tairnn.evaluate import EnvArgs, EvalArgs, ForcepsEvalConfig, PolicyArgs, evaluate_checkpoint
+
+    if not force and evaluation_complete(
+        eval_dir, checkpoint, distractors, trials_per_area, seed, steps, save_frames
+    ):
+        log.info("evaluation %s is up to date: reused", eval_dir)
+        return "reused"
+    if Path(eval_dir).exists():
+        shutil.rmtree(eval_dir)
+    cfg = ForcepsEvalConfig(
+        policy=PolicyArgs(path=str(checkpoint), device="cpu"),
+        env=EnvArgs(distractors=distractors, steps=steps),
+        eval=EvalArgs(trials_per_area=trials_per_area, batch_size=batch_size),
+        output_dir=Path(eval_dir),
+        seed=seed,
+        save_frames=save_frames,
+    )
+    evaluate_checkpoint(cfg)
+    return "ran"
+
+
+def eval_dir_name(model: str, distractors: str) -> str:
+    """`<model>` for the paper's disturbance level, `<model>-<distractors>` for the others."""
+    return model if distractors == "paper" else f"{model}-{distractors}"
+
+
+def load_json(path: Path) -> dict[str, Any]:
+    return json.loads(Path(path).read_text())
+
+
+# --------------------------------------------------------------------------------------------- report
+
+
+def machine_description() -> str:
+    """OS, CPU and core count, Python, torch and LeRobot versions of this machine."""
+    import torch
+
+    try:
+        from importlib.metadata import version
+
+        lerobot_version = version("lerobot")
+    except Exception:  # noqa: BLE001
+        lerobot_version = "?"
+    cpu = platform.processor() or platform.machine()
+    return (
+        f"{platform.platform()}; CPU {cpu}, {os.cpu_count()} logical cores; "
+        f"Python {platform.python_version()}, "
+        f"torch {torch.__version__}, lerobot {lerobot_version}"
+    )
+
+
+def _fmt(stat: dict | tuple | None, digits: int) -> str:
+    if stat is None:
+        return "—"
+    if isinstance(stat, tuple):
+        return f"{stat[0]:.{digits}f} ± {stat[1]:.{digits}f}"
+    return trial_stats.format_mean_sd(stat, digits)
+
+
+def side_by_side_table1(tables: dict[str, dict]) -> str:
+    """Table I with our SARNN/TAIRNN rows beside the paper's Conv./Prop. rows."""
+    columns = [*AREAS, "Overall"]
+    lines = ["| Model | Metric | " + " | ".join(columns) + " |", "|---|---|" + "---|" * len(columns)]
+    for model in MODELS:
+        table = tables.get(model)
+        paper = PAPER_TABLE1[model]
+        paper_name = "Conv." if model == "sarnn" else "Prop."
+        for metric, digits in (("min_distance_mm", 2), ("steps_to_min", 1)):
+            label = trial_stats.METRIC_LABELS[metric]
+            if table is not None:
+                stats = [table["areas"].get(a, {}).get(metric) for a in AREAS] + [table["overall"][metric]]
+                lines.append(
+                    f"| **{model.upper()} (this run)** | {label} | "
+                    + " | ".join(_fmt(s, digits) for s in stats)
+                    + " |"
+                )
+            paper_stats = [paper[metric][a] for a in AREAS] + [paper[metric]["overall"]]
+            lines.append(
+                f"| {paper_name} (paper) | {label} | "
+                + " | ".join(_fmt(s, digits) for s in paper_stats)
+                + " |"
+            )
+        if table is not None:
+            rates = [table["areas"].get(a, {}).get("success_rate") for a in AREAS] + [
+                table["overall"]["success_rate"]
+            ]
+            lines.append(
+                f"| **{model.upper()} (this run)** | Success rate (< 10 mm) | "
+                + " | ".join(trial_stats.format_rate(r) for r in rates)
+                + " |"
+            )
+    return "\n".join(lines)
+
+
+def disturbance_table(tables_by_level: dict[tuple[str, str], dict]) -> str:
+    """Overall min distance, steps and success (and per-area success) per model and disturbance level."""
+    lines = [
+        "| Model | Distractors | Min distance [mm] | Steps to min | Success | "
+        + " | ".join(f"Success {a}" for a in AREAS)
+        + " |",
+        "|---|---|---|---|---|" + "---|" * len(AREAS),
+    ]
+    for model in MODELS:
+        for level in DISTRACTOR_LEVELS:
+            t = tables_by_level.get((model, level))
+            if t is None:
+                continue
+            o = t["overall"]
+            lines.append(
+                f"| {model.upper()} | {level} | {_fmt(o['min_distance_mm'], 2)} | "
+                f"{_fmt(o['steps_to_min'], 1)} | "
+                f"{trial_stats.format_rate(o['success_rate'])} | "
+                + " | ".join(
+                    trial_stats.format_rate(t["areas"].get(a, {}).get("success_rate")) for a in AREAS
+                )
+                + " |"
+            )
+    return "\n".join(lines)
+
+
+def stage_table(stages: dict[str, dict], ran: dict[str, str]) -> str:
+    lines = ["| Stage | This invocation | Wall time when it ran [s] |", "|---|---|---|"]
+    total = 0.0
+    for name, s in stages.items():
+        total += s.get("wall_s", 0.0)
+        lines.append(f"| {name} | {ran.get(name, 'not run')} | {s.get('wall_s', 0.0):.1f} |")
+    lines.append(f"| **total** | | **{total:.1f}** ({total / 60:.1f} min) |")
+    return "\n".join(lines)
+
+
+def summary_sentence(tables: dict[str, dict]) -> str:
+    if not all(m in tables for m in MODELS):
+        return ""
+    s, t = tables["sarnn"]["overall"], tables["tairnn"]["overall"]
+    dd = t["min_distance_mm"]["mean"] - s["min_distance_mm"]["mean"]
+    ds = t["steps_to_min"]["mean"] - s["steps_to_min"]["mean"]
+    return (
+        f"Overall, TAIRNN's mean minimum distance is {abs(dd):.2f} mm {'lower' if dd < 0 else 'higher'} than "
+        f"SARNN's ({t['min_distance_mm']['mean']:.2f} vs {s['min_distance_mm']['mean']:.2f} mm; "
+        "paper: 13.00 vs "
+        f"17.00 mm), it needs {abs(ds):.1f} {'fewer' if ds < 0 else 'more'} steps to reach it "
+        f"({t['steps_to_min']['mean']:.1f} vs {s['steps_to_min']['mean']:.1f}; paper: 20.2 vs 31.8), and its "
+        f"success rate is {trial_stats.format_rate(t['success_rate'])} "
+        f"vs {trial_stats.format_rate(s['success_rate'])}."
+    )
+
+
+def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) -> Path:
+    """Write `<out>/report.md` from the saved evaluations, figures and stage times."""
+    output_dir = Path(output_dir)
+    tables, by_level, speeds = {}, {}, []
+    for model in MODELS:
+        for level in DISTRACTOR_LEVELS:
+            d = output_dir / eval_dir_name(model, level)
+            if (d / "table1.json").is_file():
+                by_level[(model, level)] = load_json(d / "table1.json")
+                if level == "paper":
+                    tables[model] = by_level[(model, level)]
+            if (d / "run_info.json").is_file():
+                speeds.append(load_json(d / "run_info.json"))
+    train_info = []
+    for model in MODELS:
+        cfg_path = checkpoint_path(output_dir / "train" / model) / "train_config.json"
+        if cfg_path.is_file():
+            cfg = load_json(cfg_path)
+            train_info.append(
+                f"- {model.upper()}: {cfg.get('steps')} steps, batch size {cfg.get('batch_size')}, "
+                f"checkpoint `{checkpoint_path(output_dir / 'train' / model).relative_to(output_dir)}`"
+            )
+    n = settings["trials_per_area"]
+    lines = [
+        "# TAIRNN vs SARNN on the simulated forceps approach task",
+        "",
+        f"Generated {dt.datetime.now().isoformat(timespec='seconds')} by `python -m lerobot_tairnn.demo`.",
+        "",
+        f"- Machine: {machine_description()}",
+        f"- Data: {settings['num_episodes']} scripted demonstrations recorded with distractors `paper` "
+        f"(`{Path(settings['data_root']).name}/`), as the paper's 15 teleoperated trials.",
+        f"- Evaluation: 5 initial areas × {n} trials × {settings['steps']} steps, one inference per step, "
+        f"base seed {settings['seed']} (both models face identical initial conditions trial for trial). "
+        "The paper ran 3 trials per area on the real robot.",
+        *train_info,
+        "",
+        "## Table I: performance on the approach task (mean ± SD), distractors `paper`",
+        "",
+        side_by_side_table1(tables),
+        "",
+        f"Ours: n = {n} trials per area (SD over trials, ddof = 1); paper: n = 3 on the real Saroa robot. "
+        "Success: the tool tip came within 10 mm of the sphere centre at any step "
+        "(not reported in the paper). "
+        "Steps to minimum count from the start pose (0 = it never got closer than where it began).",
+        "",
+        summary_sentence(tables),
+        "",
+        "## Figures (area II, first trial, the same initial state for both models)",
+        "",
+    ]
+    captions = {
+        "fig5_trajectories.png": "Fig. 5: tool-tip paths, SARNN blue, TAIRNN orange, 10 mm target sphere.",
+        "fig6_distance.png": "Fig. 6: distance to target over steps, (a) SARNN, (b) TAIRNN; shaded: < 10 mm.",
+        "fig7_attention_points.png": "Fig. 7: attention points (blue) on the camera frames over the trial.",
+        "fig8_attention_maps.png": "Fig. 8: the raw attention maps (red high, blue low) per channel.",
+    }
+    for name, caption in captions.items():
+        if (output_dir / "figures" / name).is_file():
+            lines += [f"![{caption}](figures/{name})", "", f"*{caption}*", ""]
+    videos = sorted((output_dir / "figures").glob("rollout_*")) if (output_dir / "figures").is_dir() else []
+    if videos:
+        lines += [
+            "Rollout videos with attention points: "
+            + ", ".join(f"[{v.name}](figures/{v.name})" for v in videos),
+            "",
+        ]
+    lines += [
+        "## Visual disturbances",
+        "",
+        "Both models trained once on `paper` data, evaluated under no, the paper's and stronger disturbances "
+        f"({n} trials per area each).",
+        "",
+        disturbance_table(by_level),
+        "",
+        "## Evaluation speed",
+        "",
+        "| Run | Trials | Wall [s] | Trials/s |",
+        "|---|---|---|---|",
+        *[
+            f"| {s['model']} / {s['distractors']} | {5 * s['trials_per_area']} | {s['wall_s']:.1f} "
+            f"| {s['trials_per_s']:.2f} |"
+            for s in speeds
+        ],
+        "",
+        "## Stages",
+        "",
+        stage_table(timer.stages, timer.ran),
+        "",
+    ]
+    path = output_dir / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+# ------------------------------------------------------------------------------------------- pipeline
+
+
+def figures_complete(figures_dir: Path, eval_dirs: Sequence[Path]) -> bool:
+    files = [figures_dir / f for f in FIGURE_FILES]
+    if not all(f.is_file() for f in files):
+        return False
+    newest_eval = max((Path(d) / "table1.json").stat().st_mtime for d in eval_dirs)
+    return min(f.stat().st_mtime for f in files) >= newest_eval
+
+
+def draw_figures(output_dir: Path, force: bool = False) -> str:
+    from lerobot_tairnn.figures import make_figures
+
+    eval_dirs = {m: output_dir / eval_dir_name(m, "paper") for m in MODELS}
+    if not force and figures_complete(output_dir / "figures", list(eval_dirs.values())):
+        return "reused"
+    make_figures(eval_dirs, output_dir / "figures")
+    return "ran"
+
+
+def run_demo(
+    output_dir: Path,
+    trials_per_area: int = 10,
+    seed: int = 0,
+    num_episodes: int = 15,
+    steps: int = 100,
+    batch_size: int = 10,
+    force: bool = False,
+    levels: Sequence[str] = DISTRACTOR_LEVELS,
+    config_dir: Path | None = None,
+) -> Path:
+    """The whole `make demo` pipeline; returns the report path."""
+    output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    timer = StageTimer(output_dir)
+    data_root = output_dir / "data"
+    repo_id = f"local/forceps{num_episodes}"
+    timer.run("record", lambda: record_dataset(data_root, num_episodes, seed, force, repo_id))
+    for model in MODELS:
+        timer.run(
+            f"train {model}",
+            lambda m=model: train_policy(
+                m,
+                data_root,
+                output_dir / "train" / m,
+                train_config_path(m, config_dir),
+                force=force,
+                repo_id=repo_id,
+            ),
+        )
+    for level in ("paper", *[lv for lv in levels if lv != "paper"]):
+        for model in MODELS:
+            timer.run(
+                f"eval {model} ({level})",
+                lambda m=model, lv=level: evaluate_model(
+                    checkpoint_path(output_dir / "train" / m),
+                    output_dir / eval_dir_name(m, lv),
+                    lv,
+                    trials_per_area,
+                    seed,
+                    steps,
+                    save_frames=(lv == "paper"),
+                    batch_size=batch_size,
+                    force=force,
+                ),
+            )
+    timer.run("figures", lambda: draw_figures(output_dir, force))
+    settings = {
+        "trials_per_area": trials_per_area,
+        "seed": seed,
+        "num_episodes": num_episodes,
+        "steps": steps,
+        "data_root": str(data_root),
+    }
+    report = write_report(output_dir, timer, settings)
+    log.info("report: %s", report)
+    return report
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--output_dir", type=Path, default=Path("outputs/demo"))
+    parser.add_argument(
+        "--trials_per_area", type=int, default=10, help="evaluation trials per area (paper: 3)"
+    )
+    parser.add_argument("--num_episodes", type=int, default=15, help="demonstrations to record (paper: 15)")
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the recording and of the evaluation trials"
+    )
+    parser.add_argument("--steps", type=int, default=100, help="control steps per evaluation trial")
+    parser.add_argument("--batch_size", type=int, default=10, help="envs stepped together during evaluation")
+    parser.add_argument(
+        "--config_dir",
+        type=Path,
+        default=None,
+        help="folder with train_sarnn_quick.json / train_tairnn_quick.json (default: configs/)",
+    )
+    parser.add_argument(
+        "--levels",
+        nargs="+",
+        default=list(DISTRACTOR_LEVELS),
+        choices=DISTRACTOR_LEVELS,
+        help="disturbance levels to evaluate (paper is always evaluated)",
+    )
+    parser.add_argument("--force", action="store_true", help="redo every stage even when its output exists")
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s", datefmt="%H:%M:%S", force=True
+    )
+    report = run_demo(
+        args.output_dir,
+        args.trials_per_area,
+        args.seed,
+        args.num_episodes,
+        args.steps,
+        args.batch_size,
+        args.force,
+        args.levels,
+        args.config_dir,
+    )
+    print(f"wrote {report}")
+
+
+if __name__ == "__main__":
+    main()

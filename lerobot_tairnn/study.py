@@ -1,0 +1,259 @@
+"""`make study`: how SARNN and TAIRNN scale with the number of demonstrations, under three disturbance levels.
+
+    python -m lerobot_tairnn.study [--output_dir outputs/study] [--demos 15 45 135] [--trials_per_area 10]
+
+For each demonstration count N, records N expert episodes (distractors `paper`, the same seed base, so the
+smaller datasets are prefixes of the larger ones), trains each model once on them with the quick configs,
+and evaluates it under distractors none / paper / strong:
+
+    <out>/data/forceps<N>/                           the datasets
+    <out>/train/<model>-<N>demos/                    the training runs
+    <out>/<model>-<N>demos-<distractors>/table1.json the evaluations
+    <out>/figures/data_efficiency_<distractors>.png  success rate and min distance vs N
+    <out>/report.md                                  the data-efficiency tables, the per-area target check
+                                                     "TAIRNN >= 80 % success in every area", stage times
+
+Finished stages are reused. The run of `make demo` (`--demo_dir`, default outputs/demo) is reused for the
+count it recorded (15 by default): same recorder, seed and configs, so it is the same experiment.
+"""
+
+import argparse
+import datetime as dt
+import json
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from lerobot_tairnn import demo, trial_stats
+from lerobot_tairnn.trial_stats import AREAS
+
+SUCCESS_TARGET = 0.8  # the study's goal: TAIRNN succeeds in >= 80 % of the trials of every area
+
+log = logging.getLogger("lerobot_tairnn.study")
+
+
+def run_name(model: str, demos: int, distractors: str) -> str:
+    return f"{model}-{demos}demos-{distractors}"
+
+
+def demo_run_reusable(demo_dir: Path, demos: int, seed: int, config_dir: Path | None) -> bool:
+    """Whether `make demo` already recorded `demos` episodes with this seed and trained both models."""
+    data = Path(demo_dir) / "data"
+    if demo.dataset_episodes(data) != demos:
+        return False
+    camera_info = data / "meta" / "camera_info.json"
+    if camera_info.is_file():
+        recorded_seed = json.loads(camera_info.read_text()).get("recording", {}).get("seed")
+        if recorded_seed is not None and int(recorded_seed) != seed:
+            return False
+    return all(
+        demo.training_complete(Path(demo_dir) / "train" / m, demo.train_config_path(m, config_dir))
+        for m in demo.MODELS
+    )
+
+
+def per_area_success_check(table: dict[str, Any], target: float = SUCCESS_TARGET) -> tuple[bool, str]:
+    """Whether every area reaches `target` success, and the per-area rates as text."""
+    rates = [table["areas"].get(a, {}).get("success_rate", float("nan")) for a in AREAS]
+    ok = all(r >= target for r in rates)
+    return ok, " / ".join(trial_stats.format_rate(r) for r in rates)
+
+
+def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTimer, settings: dict) -> Path:
+    """`<out>/report.md` from the evaluations in `rows` (dicts with model, demos, distractors, table)."""
+    from lerobot_tairnn.figures import plot_data_efficiency
+
+    output_dir = Path(output_dir)
+    (output_dir / "figures").mkdir(parents=True, exist_ok=True)
+    levels = [lv for lv in demo.DISTRACTOR_LEVELS if any(r["distractors"] == lv for r in rows)]
+    figure_paths = [
+        plot_data_efficiency(rows, output_dir / "figures" / f"data_efficiency_{lv}.png", lv) for lv in levels
+    ]
+    by_key = {(r["model"], r["demos"], r["distractors"]): r["table"] for r in rows}
+    demos_list = sorted({r["demos"] for r in rows})
+
+    header = (
+        "| Model | Demos | "
+        + " | ".join(f"Success ({lv}) | Min distance [mm] ({lv})" for lv in levels)
+        + " |"
+    )
+    lines = [
+        "# Data efficiency and robustness: SARNN vs TAIRNN",
+        "",
+        f"Generated {dt.datetime.now().isoformat(timespec='seconds')} by `python -m lerobot_tairnn.study`.",
+        "",
+        f"- Machine: {demo.machine_description()}",
+        f"- Demonstrations: {', '.join(map(str, demos_list))} scripted episodes recorded with distractors "
+        f"`paper`, seed base {settings['seed']} (smaller datasets are prefixes of larger ones); each model "
+        "trained once per count with configs/train_<model>_quick.json.",
+        f"- Evaluation: 5 areas × {settings['trials_per_area']} trials × {settings['steps']} steps per "
+        "disturbance level; identical initial conditions for every model and count.",
+        "",
+        "## Overall success rate and minimum distance (mean ± SD)",
+        "",
+        header,
+        "|---|---|" + "---|---|" * len(levels),
+    ]
+    for model in demo.MODELS:
+        for n in demos_list:
+            cells = []
+            for lv in levels:
+                t = by_key.get((model, n, lv))
+                if t is None:
+                    cells += ["—", "—"]
+                else:
+                    o = t["overall"]
+                    cells += [
+                        trial_stats.format_rate(o["success_rate"]),
+                        trial_stats.format_mean_sd(o["min_distance_mm"], 2),
+                    ]
+            lines.append(f"| {model.upper()} | {n} | " + " | ".join(cells) + " |")
+    lines += ["", *[f"![data efficiency]({p.relative_to(output_dir)})" for p in figure_paths], ""]
+    lines += [
+        f"## Target: TAIRNN ≥ {100 * SUCCESS_TARGET:.0f} % success in every area",
+        "",
+        "| Model | Demos | Distractors | Success I / II / III / IV / V | Every area ≥ 80 % |",
+        "|---|---|---|---|---|",
+    ]
+    for model in demo.MODELS:
+        for n in demos_list:
+            for lv in levels:
+                t = by_key.get((model, n, lv))
+                if t is None:
+                    continue
+                ok, text = per_area_success_check(t)
+                lines.append(f"| {model.upper()} | {n} | {lv} | {text} | {'yes' if ok else 'no'} |")
+    met = [
+        (n, lv)
+        for n in demos_list
+        for lv in levels
+        if (t := by_key.get(("tairnn", n, lv))) is not None and per_area_success_check(t)[0]
+    ]
+    lines += [
+        "",
+        "TAIRNN meets the target with: "
+        + (", ".join(f"{n} demos / {lv}" for n, lv in met) if met else "none of the runs")
+        + ".",
+        "",
+        "## Stages",
+        "",
+        demo.stage_table(timer.stages, timer.ran),
+        "",
+    ]
+    path = output_dir / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def run_study(
+    output_dir: Path,
+    demos: Sequence[int] = (15, 45, 135),
+    levels: Sequence[str] = demo.DISTRACTOR_LEVELS,
+    trials_per_area: int = 10,
+    seed: int = 0,
+    steps: int = 100,
+    batch_size: int = 10,
+    demo_dir: Path | None = Path("outputs/demo"),
+    config_dir: Path | None = None,
+    force: bool = False,
+) -> Path:
+    """The whole `make study` pipeline; returns the report path."""
+    output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    timer = demo.StageTimer(output_dir)
+    rows = []
+    for n in demos:
+        if demo_dir is not None and not force and demo_run_reusable(demo_dir, n, seed, config_dir):
+            log.info("reusing the demo run in %s for %d demonstrations", demo_dir, n)
+            train_dirs = {m: Path(demo_dir) / "train" / m for m in demo.MODELS}
+        else:
+            data_root = output_dir / "data" / f"forceps{n}"
+            repo_id = f"local/forceps{n}"
+            timer.run(
+                f"record {n}",
+                lambda r=data_root, n=n, rid=repo_id: demo.record_dataset(r, n, seed, force, rid),
+            )
+            train_dirs = {m: output_dir / "train" / f"{m}-{n}demos" for m in demo.MODELS}
+            for m in demo.MODELS:
+                timer.run(
+                    f"train {m} {n}",
+                    lambda m=m, r=data_root, rid=repo_id, td=train_dirs: demo.train_policy(
+                        m, r, td[m], demo.train_config_path(m, config_dir), force=force, repo_id=rid
+                    ),
+                )
+        for lv in levels:
+            for m in demo.MODELS:
+                eval_dir = output_dir / run_name(m, n, lv)
+                timer.run(
+                    f"eval {m} {n} ({lv})",
+                    lambda m=m, d=eval_dir, lv=lv, td=train_dirs: demo.evaluate_model(
+                        demo.checkpoint_path(td[m]),
+                        d,
+                        lv,
+                        trials_per_area,
+                        seed,
+                        steps,
+                        save_frames=False,
+                        batch_size=batch_size,
+                        force=force,
+                    ),
+                )
+                rows.append(
+                    {
+                        "model": m,
+                        "demos": n,
+                        "distractors": lv,
+                        "table": demo.load_json(eval_dir / "table1.json"),
+                    }
+                )
+    settings = {"trials_per_area": trials_per_area, "seed": seed, "steps": steps}
+    report = write_study_report(output_dir, rows, timer, settings)
+    log.info("report: %s", report)
+    return report
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--output_dir", type=Path, default=Path("outputs/study"))
+    parser.add_argument("--demos", type=int, nargs="+", default=[15, 45, 135], help="demonstration counts")
+    parser.add_argument(
+        "--levels", nargs="+", default=list(demo.DISTRACTOR_LEVELS), choices=demo.DISTRACTOR_LEVELS
+    )
+    parser.add_argument("--trials_per_area", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--steps", type=int, default=100, help="control steps per evaluation trial")
+    parser.add_argument("--batch_size", type=int, default=10, help="envs stepped together during evaluation")
+    parser.add_argument(
+        "--demo_dir",
+        type=Path,
+        default=Path("outputs/demo"),
+        help="a `make demo` output to reuse for its demonstration count",
+    )
+    parser.add_argument(
+        "--config_dir", type=Path, default=None, help="folder with the train_<model>_quick.json"
+    )
+    parser.add_argument("--force", action="store_true", help="redo every stage even when its output exists")
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s", datefmt="%H:%M:%S", force=True
+    )
+    report = run_study(
+        args.output_dir,
+        args.demos,
+        args.levels,
+        args.trials_per_area,
+        args.seed,
+        args.steps,
+        args.batch_size,
+        args.demo_dir,
+        args.config_dir,
+        args.force,
+    )
+    print(f"wrote {report}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,83 @@
+"""The shared building blocks, on inputs with known answers."""
+
+import math
+
+import pytest
+import torch
+
+from lerobot_tairnn.layers import (
+    CameraFrameTransform,
+    ConvEncoder,
+    HeatmapGenerator,
+    ImageDecoder,
+    SpatialSoftArgmax,
+    decoder_output_size,
+    encoder_output_size,
+    expected_coordinates,
+    quaternion_to_rotation_matrix,
+)
+
+
+def test_soft_argmax_of_a_peaked_map_finds_the_peak():
+    logits = torch.zeros(1, 2, 11, 21)
+    logits[0, 0, 5, 20] = 10.0  # row 5 of 0..10 -> y 0.5, column 20 of 0..20 -> x 1.0
+    logits[0, 1, 0, 0] = 10.0
+    points, maps = SpatialSoftArgmax(temperature=1e-3)(logits)
+    assert torch.allclose(points[0, 0], torch.tensor([1.0, 0.5]), atol=1e-4)
+    assert torch.allclose(points[0, 1], torch.tensor([0.0, 0.0]), atol=1e-4)
+    assert torch.allclose(maps.sum(dim=(-1, -2)), torch.ones(1, 2))
+
+
+def test_soft_argmax_of_a_uniform_map_is_the_centre():
+    maps = torch.full((3, 4, 8, 8), 1 / 64)
+    assert torch.allclose(expected_coordinates(maps), torch.full((3, 4, 2), 0.5), atol=1e-6)
+
+
+def test_heatmap_peaks_at_the_point():
+    generator = HeatmapGenerator(9, 17, heatmap_size=0.01)
+    heatmaps = generator(torch.tensor([[[0.25, 0.75]]]))
+    row, col = divmod(int(heatmaps[0, 0].argmax()), 17)
+    assert (row, col) == (6, 4)
+    assert heatmaps.max() == pytest.approx(1.0)
+
+
+def test_heatmap_then_soft_argmax_recovers_the_point():
+    generator = HeatmapGenerator(32, 32, heatmap_size=0.005)
+    point = torch.tensor([[[0.3, 0.6]]])
+    heatmaps = generator(point)
+    assert torch.allclose(expected_coordinates(heatmaps / heatmaps.sum(dim=(-1, -2), keepdim=True)), point, atol=0.02)
+
+
+def test_camera_transform_of_a_known_pose():
+    # Camera 0.5 m above the origin looking straight down (OpenCV axes: z down = optical axis, x right, y
+    # towards -y of the base): a 180-degree turn about the base x axis.
+    transform = CameraFrameTransform([0.0, 0.0, 0.5, 0.0, 1.0, 0.0, 0.0])
+    points = torch.tensor([[0.0, 0.0, 0.0], [0.1, 0.2, 0.1]])
+    expected = torch.tensor([[0.0, 0.0, 0.5], [0.1, -0.2, 0.4]])
+    assert torch.allclose(transform(points), expected, atol=1e-6)
+
+
+def test_camera_transform_inverts_a_rotated_pose():
+    angle = math.radians(30)
+    quaternion = torch.tensor([math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2)])
+    rotation = quaternion_to_rotation_matrix(quaternion)
+    position = torch.tensor([0.1, -0.2, 0.3])
+    transform = CameraFrameTransform([*position.tolist(), *quaternion.tolist()])
+    in_camera = torch.tensor([[0.05, 0.02, 0.4]])
+    in_base = in_camera @ rotation.T + position
+    assert torch.allclose(transform(in_base), in_camera, atol=1e-6)
+
+
+@pytest.mark.parametrize("strides", [(1, 1, 1), (2, 2, 1), (2, 1, 1)])
+def test_encoder_and_decoder_sizes_mirror(strides):
+    encoder = ConvEncoder((16, 32), 6, strides)
+    decoder = ImageDecoder(6, (16, 32), strides)
+    features = encoder(torch.rand(2, 3, 64, 64))
+    side = encoder_output_size(64, strides)
+    assert features.shape == (2, 6, side, side)
+    assert decoder(features).shape == (2, 3, 64, 64)
+    assert decoder_output_size(side, strides) == 64
+
+
+def test_reference_geometry_is_58x58():
+    assert encoder_output_size(64, (1, 1, 1)) == 58

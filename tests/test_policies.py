@@ -1,0 +1,198 @@
+"""SARNN and TAIRNN as LeRobot policies: gradients, recurrence, save/load, processors, bad input."""
+
+import pytest
+import torch
+from lerobot.configs import FeatureType, PolicyFeature
+
+from lerobot_tairnn.augment import AugmentationConfig
+from lerobot_tairnn.policies.sarnn import SARNNConfig, SARNNPolicy, make_sarnn_pre_post_processors
+from lerobot_tairnn.policies.tairnn import TAIRNNConfig, TAIRNNPolicy, make_tairnn_pre_post_processors
+
+CAMERA_POSE = [0.0, -0.13, 0.15, 0.358, -0.934, 0.0, 0.0]
+STATS = {
+    "observation.state": {"min": torch.full((7,), -0.1), "max": torch.full((7,), 0.1)},
+    "action": {"min": torch.full((7,), -0.1), "max": torch.full((7,), 0.1)},
+}
+MODELS = {
+    "sarnn": (SARNNConfig, SARNNPolicy, make_sarnn_pre_post_processors, {}),
+    "tairnn": (TAIRNNConfig, TAIRNNPolicy, make_tairnn_pre_post_processors, {"camera_pose": CAMERA_POSE}),
+}
+
+
+def features(height=64, width=64, state_dim=7):
+    inputs = {
+        "observation.image": PolicyFeature(FeatureType.VISUAL, (3, height, width)),
+        "observation.state": PolicyFeature(FeatureType.STATE, (state_dim,)),
+    }
+    return inputs, {"action": PolicyFeature(FeatureType.ACTION, (7,))}
+
+
+def make(name, **overrides):
+    config_cls, policy_cls, _, extra = MODELS[name]
+    inputs, outputs = features()
+    config = config_cls(
+        input_features=inputs, output_features=outputs, device="cpu", push_to_hub=False, **{**extra, **overrides}
+    )
+    return policy_cls(config, dataset_stats=STATS)
+
+
+def training_batch(policy, batch_size=3, leading_pad=(0, 5, 20)):
+    steps = policy.config.sequence_length
+    pad = torch.zeros(batch_size, steps + 1, dtype=torch.bool)
+    for row, n in enumerate(leading_pad):
+        pad[row, :n] = True
+    torch.manual_seed(0)
+    return {
+        "observation.image": torch.rand(batch_size, steps + 1, 3, 64, 64),
+        "observation.state": torch.rand(batch_size, steps + 1, 7) * 2 - 1,
+        "action": torch.rand(batch_size, steps, 7) * 2 - 1,
+        "observation.image_is_pad": pad,
+        "observation.state_is_pad": pad.clone(),
+        "action_is_pad": pad[:, :steps].clone(),
+    }
+
+
+def step_batch(batch_size=2, seed=0):
+    generator = torch.Generator().manual_seed(seed)
+    return {
+        "observation.image": torch.rand(batch_size, 3, 64, 64, generator=generator),
+        "observation.state": torch.rand(batch_size, 7, generator=generator) * 2 - 1,
+    }
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_every_parameter_gets_a_gradient(name):
+    policy = make(name, sequence_length=8, attention_loss_warmup_steps=0)
+    policy.train()
+    loss, info = policy.forward(training_batch(policy))
+    loss.backward()
+    assert set(info) == {"state_loss", "image_loss", "attention_loss"}
+    missing = [n for n, p in policy.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
+    assert not missing, missing
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_padding_before_the_episode_start_is_a_zero_state(name):
+    """A window padded at the front trains exactly like the same frames presented from a zero state."""
+    policy = make(name, sequence_length=8, augmentation=AugmentationConfig(enable=False))
+    policy.eval()
+    batch = training_batch(policy, batch_size=1, leading_pad=(3,))
+    padded_loss, _ = policy.forward(batch)
+    # The same 6 real frames (5 inputs + the next-frame target) without padding.
+    trimmed = {k: v[:, 3:] for k, v in batch.items()}
+    policy.config.sequence_length = 5
+    trimmed_loss, _ = policy.forward(trimmed)
+    assert torch.allclose(padded_loss, trimmed_loss, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_select_action_carries_the_state_per_env_and_reset_clears_it(name):
+    policy = make(name).eval()
+    obs = step_batch(batch_size=2)
+    first = policy.select_action(obs)
+    second = policy.select_action(obs)
+    assert first.shape == (2, 7)
+    assert not torch.allclose(first, second)  # the LSTM state moved on
+    policy.reset()
+    assert torch.allclose(policy.select_action(obs), first)
+    # Each env's action depends on its own history only.
+    policy.reset()
+    single = policy.select_action({k: v[:1] for k, v in obs.items()})
+    assert torch.allclose(single, first[:1], atol=1e-6)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_attention_is_inspectable(name):
+    policy = make(name).eval()
+    policy.select_action(step_batch(batch_size=2))
+    points, maps = policy.last_attention["points"], policy.last_attention["maps"]
+    assert points.shape == (2, 6, 2)
+    assert maps.shape == (2, 6, 14, 14)
+    assert torch.allclose(maps.sum(dim=(-1, -2)), torch.ones(2, 6), atol=1e-5)
+    assert ((points >= 0) & (points <= 1)).all()
+
+
+def test_input_mixing_blends_the_previous_prediction():
+    policy = make("sarnn", input_mixing_ratio=0.5).eval()
+    obs = step_batch(batch_size=1)
+    policy.select_action(obs)
+    assert policy._previous_state_prediction is not None
+    pure = make("sarnn").eval()
+    pure.load_state_dict(policy.state_dict())
+    pure.select_action(obs)
+    assert not torch.allclose(policy.select_action(obs), pure.select_action(obs))
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_save_and_load_give_identical_actions(name, tmp_path):
+    policy = make(name).eval()
+    policy.save_pretrained(tmp_path)
+    loaded = type(policy).from_pretrained(tmp_path)
+    obs = step_batch(batch_size=2, seed=3)
+    for _ in range(3):
+        assert torch.equal(policy.select_action(obs), loaded.select_action(obs))
+    if name == "tairnn":
+        assert loaded.config.camera_pose == pytest.approx(CAMERA_POSE)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_processors_normalise_with_the_dataset_stats(name):
+    _, _, make_processors, _ = MODELS[name]
+    policy = make(name)
+    pre, post = make_processors(policy.config, dataset_stats=STATS)
+    out = pre({"observation.image": torch.rand(3, 64, 64), "observation.state": torch.full((7,), 0.05)})
+    assert out["observation.state"].shape == (1, 7)
+    assert torch.allclose(out["observation.state"], torch.full((1, 7), 0.5))
+    assert torch.allclose(post(torch.zeros(1, 7)), torch.zeros(1, 7))
+
+
+def test_missing_camera_pose_names_the_fix():
+    with pytest.raises(ValueError, match="--policy.camera_pose"):
+        make("tairnn", camera_pose=None)
+
+
+def test_malformed_camera_pose_quaternion_is_rejected():
+    with pytest.raises(ValueError, match="zero quaternion"):
+        make("tairnn", camera_pose=[0, 0, 0.5, 0, 0, 0, 0])
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_image_size_the_encoder_cannot_fit(name):
+    config_cls, policy_cls, _, extra = MODELS[name]
+    inputs, outputs = features(height=63, width=63)
+    config = config_cls(input_features=inputs, output_features=outputs, device="cpu", **extra)
+    with pytest.raises(ValueError, match="observation.image' height 63"):
+        policy_cls(config, dataset_stats=STATS)
+
+
+def test_missing_image_feature_names_it():
+    inputs, outputs = features()
+    del inputs["observation.image"]
+    config = SARNNConfig(input_features=inputs, output_features=outputs, device="cpu")
+    with pytest.raises(ValueError, match="camera image feature"):
+        SARNNPolicy(config, dataset_stats=STATS)
+
+
+def test_missing_state_feature_names_it():
+    inputs, outputs = features()
+    del inputs["observation.state"]
+    config = SARNNConfig(input_features=inputs, output_features=outputs, device="cpu")
+    with pytest.raises(ValueError, match="observation.state"):
+        SARNNPolicy(config, dataset_stats=STATS)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_bad_batches_are_named(name):
+    policy = make(name).eval()
+    with pytest.raises(ValueError, match="observation.image' has shape"):
+        policy.select_action({"observation.image": torch.rand(1, 3, 32, 32), "observation.state": torch.zeros(1, 7)})
+    with pytest.raises(ValueError, match="width 6"):
+        policy.select_action({"observation.image": torch.rand(1, 3, 64, 64), "observation.state": torch.zeros(1, 6)})
+    nan_state = torch.zeros(1, 7)
+    nan_state[0, 2] = float("nan")
+    with pytest.raises(ValueError, match="NaN"):
+        policy.select_action({"observation.image": torch.rand(1, 3, 64, 64), "observation.state": nan_state})
+    batch = training_batch(policy)
+    batch["action"][0, 0, 0] = float("inf")
+    with pytest.raises(ValueError, match="'action' contains NaN or inf"):
+        policy.forward(batch)

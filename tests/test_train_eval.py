@@ -1,0 +1,103 @@
+"""End to end through LeRobot's own entry points: `lerobot-train` (with in-training sim eval), then
+`lerobot-eval` and `from_pretrained` on the checkpoint it wrote."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+BIN = Path(sys.executable).parent
+ENV = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "HF_HUB_OFFLINE": "1"}
+
+
+def run(cmd: list[str], timeout: int = 300) -> str:
+    exe = shutil.which(cmd[0], path=str(BIN)) or cmd[0]
+    proc = subprocess.run([exe, *cmd[1:]], env=ENV, capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, f"{' '.join(cmd)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}"
+    return proc.stdout + proc.stderr
+
+
+@pytest.fixture(scope="module", params=["sarnn", "tairnn"])
+def trained(request, small_dataset, tmp_path_factory):
+    repo_id, root = small_dataset
+    out = tmp_path_factory.mktemp(request.param) / "train"
+    log = run(
+        [
+            "lerobot-train",
+            f"--policy.type={request.param}",
+            f"--dataset.repo_id={repo_id}",
+            f"--dataset.root={root}",
+            "--policy.sequence_length=12",
+            "--steps=4",
+            "--batch_size=2",
+            "--num_workers=0",
+            "--policy.device=cpu",
+            "--policy.push_to_hub=false",
+            "--wandb.enable=false",
+            f"--output_dir={out}",
+            "--save_freq=4",
+            "--log_freq=2",
+            "--env.type=forceps",
+            "--env_eval_freq=4",
+            "--eval.n_episodes=2",
+            "--eval.batch_size=2",
+            "--eval.use_async_envs=false",
+        ]
+    )
+    return request.param, out, log
+
+
+def test_lerobot_train_writes_a_checkpoint_and_evaluates_in_sim(trained):
+    name, out, log = trained
+    checkpoint = out / "checkpoints" / "last" / "pretrained_model"
+    for filename in ("config.json", "model.safetensors", "train_config.json", "policy_preprocessor.json"):
+        assert (checkpoint / filename).is_file(), filename
+    config = json.loads((checkpoint / "config.json").read_text())
+    assert config["type"] == name
+    if name == "tairnn":
+        assert len(config["camera_pose"]) == 7  # read from the recorded dataset
+    assert "pc_success" in log  # LeRobot's periodic rollout in the forceps env ran
+    assert any((out / "eval").rglob("*.mp4"))
+
+
+def test_lerobot_eval_runs_the_checkpoint(trained, tmp_path):
+    name, out, _ = trained
+    checkpoint = out / "checkpoints" / "last" / "pretrained_model"
+    run(
+        [
+            "lerobot-eval",
+            f"--policy.path={checkpoint}",
+            "--env.type=forceps",
+            "--env.task=ForcepsApproach-v0",
+            "--eval.n_episodes=2",
+            "--eval.batch_size=2",
+            "--eval.use_async_envs=false",
+            "--policy.device=cpu",
+            f"--output_dir={tmp_path}",
+        ]
+    )
+    info = json.loads((tmp_path / "eval_info.json").read_text())
+    episodes = info["per_episode"] if "per_episode" in info else info["overall"]
+    assert episodes  # the stock report exists
+    assert 0.0 <= info["overall"]["pc_success"] <= 100.0
+
+
+def test_from_pretrained_matches_a_fresh_load(trained):
+    import lerobot_tairnn  # noqa: F401
+    from lerobot.configs import PreTrainedConfig
+    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+    _, out, _ = trained
+    checkpoint = out / "checkpoints" / "last" / "pretrained_model"
+    config = PreTrainedConfig.from_pretrained(checkpoint)
+    policies = [get_policy_class(config.type).from_pretrained(checkpoint) for _ in range(2)]
+    pre, post = make_pre_post_processors(config, pretrained_path=checkpoint)
+    obs = {"observation.image": torch.rand(1, 3, 64, 64), "observation.state": torch.tensor([[0.0, 0.0, 0.05, 1, 0, 0, 0]])}
+    actions = [post(p.select_action(pre(dict(obs)))) for p in policies]
+    assert torch.equal(actions[0], actions[1])
+    assert actions[0].shape == (1, 7)
