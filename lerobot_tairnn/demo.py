@@ -257,7 +257,7 @@ def evaluate_model(
     seed: int = 0,
     steps: int = 100,
     save_frames: bool = False,
-    batch_size: int = 10,
+    batch_size: int = 5,
     force: bool = False,
 ) -> str:
     """Run the evaluator in this process (no interpreter start-up per run); reuse a matching result."""
@@ -529,7 +529,7 @@ def run_demo(
     seed: int = 0,
     num_episodes: int = 15,
     steps: int = 100,
-    batch_size: int = 10,
+    batch_size: int = 5,
     force: bool = False,
     levels: Sequence[str] = DISTRACTOR_LEVELS,
     config_dir: Path | None = None,
@@ -595,7 +595,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         "--seed", type=int, default=0, help="seed of the recording and of the evaluation trials"
     )
     parser.add_argument("--steps", type=int, default=100, help="control steps per evaluation trial")
-    parser.add_argument("--batch_size", type=int, default=10, help="envs stepped together during evaluation")
+    parser.add_argument("--batch_size", type=int, default=5, help="envs stepped together during evaluation")
     parser.add_argument(
         "--config_dir",
         type=Path,

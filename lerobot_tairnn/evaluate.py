@@ -320,6 +320,8 @@ def run_batch(
     Per step: `preprocess_observation` -> add "task" -> env_preprocessor -> preprocessor ->
     `policy.select_action` -> postprocessor -> env_postprocessor -> numpy -> `env.step` for each env.
     A trial that terminates early is no longer stepped; its rows are padded with its last state.
+    The envs are plain gym envs, not a `SyncVectorEnv`: a vector env's `reset(options=...)` hands the same
+    options to every sub-env, and each trial here needs its own `initial_area`.
 
     Returns the trial records (JSON-ready) and, for each batch index with `keep_frames`, the arrays for
     `frames/<area>.npz`.

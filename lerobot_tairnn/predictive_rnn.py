@@ -51,6 +51,9 @@ class PredictiveRNNConfig(PreTrainedConfig):
             about 15x cheaper. The image decoder mirrors them.
         hidden_dim: LSTM state size (the reference rec_dim is 50).
         heatmap_size: width of the heatmaps made from predicted points, exp(-d^2 / heatmap_size).
+        encoder_chunk_frames: in training the encoders and decoder run over all frames of a batch at once;
+            a positive value runs them over chunks of this many frames instead, which keeps activations in
+            cache on CPUs (see benchmarks/bench_training.py). 0 means one call.
         image_loss_weight: lambda_img, weight of the next-image MSE.
         state_loss_weight: lambda_state, weight of the next-state (action) MSE.
         attention_loss_weight: lambda_attn, weight of the attention-point loss (squared Euclidean distance
@@ -86,6 +89,7 @@ class PredictiveRNNConfig(PreTrainedConfig):
     encoder_strides: tuple[int, ...] = (2, 2, 1)
     hidden_dim: int = 64
     heatmap_size: float = 0.05
+    encoder_chunk_frames: int = 0
 
     # Loss.
     image_loss_weight: float = 0.1
@@ -185,6 +189,13 @@ class PredictiveRNNConfig(PreTrainedConfig):
             )
 
 
+def chunked(fn, chunk: int, *tensors: Tensor) -> Tensor:
+    """fn(*tensors) computed over slices of `chunk` rows (all at once when chunk <= 0), concatenated."""
+    if chunk <= 0 or len(tensors[0]) <= chunk:
+        return fn(*tensors)
+    return torch.cat([fn(*(t[i : i + chunk] for t in tensors)) for i in range(0, len(tensors[0]), chunk)])
+
+
 class MinMaxScaler(nn.Module):
     """LeRobot's MIN_MAX normalisation of one feature, kept inside the model so it can reason in metres
     (TAIRNN's camera transform) and mix predicted actions into the state. Saved with the weights."""
@@ -263,7 +274,12 @@ class PredictiveRNN(nn.Module):
             input_states = input_states + torch.randn_like(input_states) * cfg.augmentation.state_noise_std
 
         # The encoders do not depend on the recurrence: run them once over every real frame of the batch.
-        points_valid, _ = self.attend(input_frames, input_states[input_valid])
+        points_valid = chunked(
+            lambda frames, frame_states: self.attend(frames, frame_states)[0],
+            cfg.encoder_chunk_frames,
+            input_frames,
+            input_states[input_valid],
+        )
         points = points_valid.new_zeros(batch, steps, *points_valid.shape[1:])
         points[input_valid] = points_valid
 
@@ -286,8 +302,12 @@ class PredictiveRNN(nn.Module):
             predicted_points[:, :-1], points[:, first + 1 :], input_valid[:, :-1] & input_valid[:, 1:]
         )
         # Heatmaps of the predicted points weight the image features of frame t to rebuild frame t + 1.
-        features = self.image_encoder(input_frames[next_valid_of_inputs])
-        rebuilt = self.decoder(features * self.heatmaps(predicted_points[next_valid]))
+        rebuilt = chunked(
+            lambda frames, next_points: self.decoder(self.image_encoder(frames) * self.heatmaps(next_points)),
+            cfg.encoder_chunk_frames,
+            input_frames[next_valid_of_inputs],
+            predicted_points[next_valid],
+        )
         image_loss = nn.functional.mse_loss(rebuilt, target_frames) if len(target_frames) else rebuilt.sum() * 0
         total = (
             cfg.state_loss_weight * state_loss

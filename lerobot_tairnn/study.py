@@ -153,7 +153,7 @@ def run_study(
     trials_per_area: int = 10,
     seed: int = 0,
     steps: int = 100,
-    batch_size: int = 10,
+    batch_size: int = 5,
     demo_dir: Path | None = Path("outputs/demo"),
     config_dir: Path | None = None,
     force: bool = False,
@@ -225,7 +225,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--trials_per_area", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--steps", type=int, default=100, help="control steps per evaluation trial")
-    parser.add_argument("--batch_size", type=int, default=10, help="envs stepped together during evaluation")
+    parser.add_argument("--batch_size", type=int, default=5, help="envs stepped together during evaluation")
     parser.add_argument(
         "--demo_dir",
         type=Path,

@@ -1,0 +1,139 @@
+"""Training throughput and action latency of SARNN and TAIRNN on this CPU, beside the fp32 matmul peak.
+
+    python benchmarks/bench_training.py            # all figures, about 3 minutes on 2 cores
+    python benchmarks/bench_training.py --quick    # fewer repeats
+
+Prints, measured side by side in one run (the machines are shared and noisy: compare ratios):
+- the fp32 matmul peak (GFLOP/s) of a large square matmul;
+- training frames/s and achieved GFLOP/s (forward + backward convolutions and matmuls counted by
+  torch.utils.flop_counter) for both models on the reference SARNN shapes (58x58 maps, strides 1,1,1) and on
+  the quick preset (14x14 maps, strides 2,2,1), for a few encoder batch shapes (`encoder_chunk_frames`);
+- `select_action` latency (processors excluded) at batch 1: median and p95 in ms.
+Synthetic batches shaped like the recorded data (64x64, k = 6, 7-D state), so no dataset is needed.
+"""
+
+import argparse
+import statistics
+import time
+
+import torch
+from lerobot.configs import FeatureType, PolicyFeature
+from torch.utils.flop_counter import FlopCounterMode
+
+from lerobot_tairnn.policies.sarnn import SARNNConfig, SARNNPolicy
+from lerobot_tairnn.policies.tairnn import TAIRNNConfig, TAIRNNPolicy
+
+CAMERA_POSE = [0.0, -0.13, 0.15, 0.358, -0.934, 0.0, 0.0]
+INPUTS = {
+    "observation.image": PolicyFeature(FeatureType.VISUAL, (3, 64, 64)),
+    "observation.state": PolicyFeature(FeatureType.STATE, (7,)),
+}
+OUTPUTS = {"action": PolicyFeature(FeatureType.ACTION, (7,))}
+
+
+def make_policy(name: str, **overrides):
+    config_cls, policy_cls = (SARNNConfig, SARNNPolicy) if name == "sarnn" else (TAIRNNConfig, TAIRNNPolicy)
+    extra = {"camera_pose": CAMERA_POSE} if name == "tairnn" else {}
+    config = config_cls(input_features=INPUTS, output_features=OUTPUTS, device="cpu", **extra, **overrides)
+    return policy_cls(config)
+
+
+def training_batch(batch_size: int, steps: int) -> dict[str, torch.Tensor]:
+    pad = torch.zeros(batch_size, steps + 1, dtype=torch.bool)
+    return {
+        "observation.image": torch.rand(batch_size, steps + 1, 3, 64, 64),
+        "observation.state": torch.rand(batch_size, steps + 1, 7) * 2 - 1,
+        "action": torch.rand(batch_size, steps, 7) * 2 - 1,
+        "observation.image_is_pad": pad,
+        "observation.state_is_pad": pad,
+        "action_is_pad": pad[:, :steps],
+    }
+
+
+def matmul_peak_gflops(size: int = 2048, repeats: int = 10) -> float:
+    a, b = torch.rand(size, size), torch.rand(size, size)
+    a @ b
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - start)
+    return 2 * size**3 / best / 1e9
+
+
+def train_step(policy, optimizer, batch):
+    loss, _ = policy.forward(batch)
+    optimizer.zero_grad()
+    loss.backward()
+    optimizer.step()
+
+
+def training_speed(policy, batch_size: int, steps: int, repeats: int) -> tuple[float, float]:
+    """(frames/s, achieved GFLOP/s) of optimiser steps on a synthetic batch, best of `repeats`."""
+    policy.train()
+    optimizer = torch.optim.Adam(policy.parameters())
+    batch = training_batch(batch_size, steps)
+    with FlopCounterMode(display=False) as counter:
+        train_step(policy, optimizer, batch)
+    flops = counter.get_total_flops()
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        train_step(policy, optimizer, batch)
+        best = min(best, time.perf_counter() - start)
+    return batch_size * steps / best, flops / best / 1e9
+
+
+def action_latency_ms(policy, calls: int) -> tuple[float, float]:
+    policy.eval()
+    obs = {"observation.image": torch.rand(1, 3, 64, 64), "observation.state": torch.rand(1, 7) * 2 - 1}
+    for _ in range(20):
+        policy.select_action(obs)
+    times = []
+    for _ in range(calls):
+        start = time.perf_counter()
+        policy.select_action(obs)
+        times.append((time.perf_counter() - start) * 1e3)
+    times.sort()
+    return statistics.median(times), times[int(0.95 * len(times))]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="fewer repeats")
+    args = parser.parse_args()
+    repeats = 2 if args.quick else 4
+    torch.manual_seed(0)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    peak = matmul_peak_gflops()
+    print(f"fp32 matmul peak: {peak:.1f} GFLOP/s\n")
+
+    presets = {
+        "reference shapes (58x58, strides 1,1,1, batch 5 x 24 steps)": dict(
+            encoder_strides=(1, 1, 1), sequence_length=24, batch_size=5, chunks=(0, 16, 40)
+        ),
+        "quick preset (14x14, strides 2,2,1, batch 8 x 48 steps)": dict(
+            encoder_strides=(2, 2, 1), sequence_length=48, batch_size=8, chunks=(0, 64, 128)
+        ),
+    }
+    print(f"{'shapes':<58} {'model':<7} {'chunk':>5} {'frames/s':>9} {'GFLOP/s':>8} {'of peak':>8}")
+    for label, preset in presets.items():
+        for name in ("sarnn", "tairnn"):
+            for chunk in preset["chunks"]:
+                policy = make_policy(
+                    name,
+                    encoder_strides=preset["encoder_strides"],
+                    sequence_length=preset["sequence_length"],
+                    encoder_chunk_frames=chunk,
+                )
+                fps, gflops = training_speed(policy, preset["batch_size"], preset["sequence_length"], repeats)
+                print(f"{label:<58} {name:<7} {chunk:>5} {fps:>9.0f} {gflops:>8.1f} {gflops / peak:>7.0%}")
+    print()
+    for strides in ((2, 2, 1), (1, 1, 1)):
+        for name in ("sarnn", "tairnn"):
+            median, p95 = action_latency_ms(make_policy(name, encoder_strides=strides), 100 if args.quick else 300)
+            print(f"select_action batch 1, {name:<6} strides {strides}: median {median:.2f} ms, p95 {p95:.2f} ms")
+
+
+if __name__ == "__main__":
+    main()

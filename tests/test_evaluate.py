@@ -1,0 +1,276 @@
+"""The evaluator: trial statistics with known answers, the table1 layouts, the CLI's checks and the
+batched trial loop on the real env with a scripted stand-in policy (1 trial per area, few steps)."""
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from lerobot_tairnn import evaluate, trial_stats
+from lerobot_tairnn.trial_stats import AREAS
+
+
+class ScriptedMover:
+    """Stand-in policy with the sarnn/tairnn eval contract: `reset()`, `select_action(batch) -> (B, 7)` and
+    `last_attention = {"points": (B, k, 2) in [0, 1], "maps": (B, k, Hm, Wm) summing to 1}`.
+
+    It moves the tool tip by a fixed offset per step and keeps the orientation.
+    """
+
+    def __init__(self, k: int = 6, delta=(0.0, 0.004, -0.003), map_hw=(8, 8)):
+        self.k, self.delta, self.map_hw = k, torch.tensor(delta), map_hw
+        self.last_attention = None
+        self.resets = 0
+        self.batch_sizes = []
+
+    def reset(self):
+        self.resets += 1
+
+    def select_action(self, batch):
+        state = batch["observation.state"]
+        assert batch["observation.image"].shape[1:] == (3, 64, 64)
+        b = state.shape[0]
+        self.batch_sizes.append(b)
+        action = state.clone()
+        action[:, :3] += self.delta
+        maps = torch.rand(b, self.k, *self.map_hw)
+        maps = maps / maps.sum(dim=(-1, -2), keepdim=True)
+        self.last_attention = {"points": torch.rand(b, self.k, 2), "maps": maps}
+        return action
+
+
+def _trial(area, min_d, steps, success):
+    return {"area": area, "min_distance_mm": min_d, "steps_to_min": steps, "success": success}
+
+
+# ------------------------------------------------------------------------------------------- statistics
+
+
+def test_trial_metrics_known_answers():
+    m = trial_stats.trial_metrics([50.0, 30.0, 8.0, 8.0, 20.0])
+    assert m == {"min_distance_mm": 8.0, "steps_to_min": 2, "success": True}
+    m = trial_stats.trial_metrics([40.0, 45.0, 50.0])
+    assert m == {"min_distance_mm": 40.0, "steps_to_min": 0, "success": False}
+    assert trial_stats.trial_metrics([12.0, 10.0])["success"]  # 10 mm counts as within
+    with pytest.raises(ValueError):
+        trial_stats.trial_metrics([])
+
+
+def test_mean_sd_is_sample_sd():
+    assert trial_stats.mean_sd([1.0, 2.0, 3.0]) == {"mean": 2.0, "sd": 1.0}
+    assert trial_stats.mean_sd([7.5]) == {"mean": 7.5, "sd": 0.0}
+    s = trial_stats.mean_sd([10.0, 12.0, 17.0, 9.0])
+    assert s["mean"] == pytest.approx(12.0)
+    assert s["sd"] == pytest.approx(np.sqrt((4 + 0 + 25 + 9) / 3))
+
+
+def test_summarize_by_area():
+    trials = [
+        _trial("I", 8.0, 20, True),
+        _trial("I", 12.0, 22, False),
+        _trial("I", 10.0, 24, True),
+        _trial("III", 30.0, 5, False),
+    ]
+    per_area, overall = trial_stats.summarize_by_area(trials)
+    assert list(per_area) == ["I", "III"]
+    assert per_area["I"]["min_distance_mm"] == {"mean": 10.0, "sd": 2.0}
+    assert per_area["I"]["steps_to_min"] == {"mean": 22.0, "sd": 2.0}
+    assert per_area["I"]["success_rate"] == pytest.approx(2 / 3)
+    assert per_area["I"]["n"] == 3
+    assert per_area["III"]["min_distance_mm"]["sd"] == 0.0
+    assert overall["n"] == 4
+    assert overall["min_distance_mm"]["mean"] == pytest.approx(15.0)
+    assert overall["success_rate"] == 0.5
+
+
+def test_trial_seeds_are_model_independent_and_distinct():
+    a = evaluate.trial_specs(3, seed=0)
+    b = evaluate.trial_specs(3, seed=0)
+    assert [(s.area, s.trial_index, s.seed) for s in a] == [(s.area, s.trial_index, s.seed) for s in b]
+    assert len({s.seed for s in a}) == 15
+    assert [s.area for s in a[:5]] == list(AREAS)  # round by round
+    assert {s.seed for s in evaluate.trial_specs(3, seed=1)}.isdisjoint({s.seed for s in a})
+
+
+# ------------------------------------------------------------------------------------------------- layout
+
+
+def _synthetic_table():
+    rng = np.random.default_rng(0)
+    trials = [
+        {
+            **_trial(area, float(rng.uniform(5, 30)), int(rng.integers(0, 100)), bool(rng.integers(2))),
+            "trial_index": r,
+            "seed": r,
+        }
+        for area in AREAS
+        for r in range(3)
+    ]
+    return evaluate.build_table("tairnn", "ckpt/path", "paper", trials)
+
+
+def test_table1_json_layout(tmp_path):
+    evaluate.write_outputs(_synthetic_table(), tmp_path)
+    table = json.loads((tmp_path / "table1.json").read_text())
+    assert list(table) == ["model", "checkpoint", "distractors", "areas", "overall", "trials"]
+    assert table["model"] == "tairnn" and table["distractors"] == "paper"
+    assert list(table["areas"]) == list(AREAS)
+    for summary in [*table["areas"].values(), table["overall"]]:
+        assert list(summary) == ["min_distance_mm", "steps_to_min", "success_rate", "n"]
+        assert set(summary["min_distance_mm"]) == {"mean", "sd"}
+        assert set(summary["steps_to_min"]) == {"mean", "sd"}
+    assert table["areas"]["II"]["n"] == 3 and table["overall"]["n"] == 15
+    assert len(table["trials"]) == 15
+
+
+def test_table1_md_layout(tmp_path):
+    table = _synthetic_table()
+    evaluate.write_outputs(table, tmp_path)
+    lines = (tmp_path / "table1.md").read_text().splitlines()
+    header = next(line for line in lines if line.startswith("| Metric"))
+    assert [c.strip() for c in header.strip("|").split("|")] == ["Metric", *AREAS, "Overall"]
+    rows = {
+        line.split("|")[1].strip(): line for line in lines if line.startswith("| ") and "Metric" not in line
+    }
+    assert set(rows) == {
+        "Minimum Distance to Target [mm]",
+        "Steps to Minimum Distance",
+        "Success rate (< 10 mm at any step)",
+    }
+    overall = table["overall"]["min_distance_mm"]
+    assert f"{overall['mean']:.2f} ± {overall['sd']:.2f}" in rows["Minimum Distance to Target [mm]"]
+    assert "n=3 trials per area" in lines[-1]
+
+
+# ------------------------------------------------------------------------------------------ checkpoints
+
+
+def test_missing_checkpoint_is_a_clear_error(tmp_path):
+    with pytest.raises(evaluate.CheckpointError, match="does not exist"):
+        evaluate.resolve_checkpoint(str(tmp_path / "nope" / "pretrained_model"))
+    (tmp_path / "run" / "checkpoints" / "last" / "pretrained_model").mkdir(parents=True)
+    with pytest.raises(evaluate.CheckpointError, match="Did you mean"):
+        evaluate.resolve_checkpoint(str(tmp_path / "run"))
+    with pytest.raises(evaluate.CheckpointError, match="required"):
+        evaluate.resolve_checkpoint(None)
+    assert evaluate.resolve_checkpoint("someone/tairnn-forceps") == "someone/tairnn-forceps"
+    with pytest.raises(SystemExit, match="does not exist"):
+        evaluate.main([f"--policy.path={tmp_path / 'missing'}", f"--output_dir={tmp_path / 'out'}"])
+
+
+def test_feature_mismatch_names_the_feature():
+    from lerobot.configs import FeatureType, PolicyFeature
+
+    def cfg(inputs, action_dim=7):
+        return SimpleNamespace(
+            input_features=inputs,
+            output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(action_dim,))},
+        )
+
+    image = PolicyFeature(type=FeatureType.VISUAL, shape=(3, 64, 64))
+    state = PolicyFeature(type=FeatureType.STATE, shape=(7,))
+    good = cfg({"observation.image": image, "observation.state": state})
+    shape = evaluate.env_shape_from_config(good)
+    assert shape == {"height": 64, "width": 64, "action_dim": 7}
+    evaluate.check_features(good, evaluate.env_policy_features(**shape))
+
+    top = cfg({"observation.images.top": image, "observation.state": state})
+    with pytest.raises(evaluate.CheckpointError, match="observation.images.top"):
+        evaluate.env_shape_from_config(top)
+    wide_state = cfg(
+        {"observation.image": image, "observation.state": PolicyFeature(FeatureType.STATE, (9,))}
+    )
+    with pytest.raises(evaluate.CheckpointError, match="observation.state.*\\(9,\\)"):
+        evaluate.check_features(wide_state, evaluate.env_policy_features(**shape))
+    extra = cfg(
+        {
+            "observation.image": image,
+            "observation.state": state,
+            "observation.environment_state": PolicyFeature(FeatureType.ENV, (3,)),
+        }
+    )
+    with pytest.raises(evaluate.CheckpointError, match="observation.environment_state"):
+        evaluate.check_features(extra, evaluate.env_policy_features(**shape))
+    with pytest.raises(evaluate.CheckpointError, match="action"):
+        evaluate.env_shape_from_config(cfg({"observation.image": image}, action_dim=14))
+
+
+def test_cli_flags_parse():
+    import draccus
+
+    cfg = draccus.parse(
+        evaluate.ForcepsEvalConfig,
+        args=[
+            "--policy.path=x",
+            "--output_dir=o",
+            "--eval.trials_per_area=2",
+            "--env.distractors=strong",
+            "--env.steps=7",
+            "--seed=3",
+            "--save_frames=true",
+            "--policy.device=cpu",
+        ],
+    )
+    assert (cfg.policy.path, cfg.eval.trials_per_area, cfg.env.distractors) == ("x", 2, "strong")
+    assert (cfg.env.steps, cfg.seed, cfg.save_frames, str(cfg.output_dir)) == (7, 3, True, "o")
+
+
+# ---------------------------------------------------------------------------------------- trial loop
+
+
+def test_evaluator_loop_on_real_env(tmp_path):
+    policy = ScriptedMover()
+    steps = 6
+    table = evaluate.evaluate_policy(
+        policy,
+        tmp_path,
+        model="sarnn",
+        checkpoint="stand-in",
+        distractors="paper",
+        steps=steps,
+        trials_per_area=1,
+        seed=0,
+        batch_size=5,
+        save_frames=True,
+        progress=False,
+    )
+    assert policy.resets == 1 and set(policy.batch_sizes) == {5} and len(policy.batch_sizes) == steps
+    saved = json.loads((tmp_path / "table1.json").read_text())
+    assert saved["model"] == "sarnn" and saved["checkpoint"] == "stand-in"
+    assert [t["area"] for t in saved["trials"]] == list(AREAS)
+    assert all(saved["areas"][a]["n"] == 1 and saved["areas"][a]["min_distance_mm"]["sd"] == 0 for a in AREAS)
+    for trial in table["trials"]:
+        assert np.asarray(trial["tool_tip_m"]).shape == (steps, 3)
+        assert len(trial["distance_mm"]) == steps and len(trial["tool_in_view"]) == steps
+        assert np.asarray(trial["attention_points"]).shape == (steps, 6, 2)
+        assert len(trial["sphere_position_m"]) == 3
+        # the curve-based metrics agree with the env's own bookkeeping
+        assert trial["min_distance_mm"] == pytest.approx(trial["env_min_distance_mm"], abs=1e-3)
+        assert trial["steps_to_min"] == trial["env_steps_to_min_distance"]
+        curve = [trial["initial_distance_mm"], *trial["distance_mm"]]
+        assert trial["min_distance_mm"] == pytest.approx(min(curve), abs=1e-3)
+    # same seed -> same initial conditions, whatever the model
+    again = evaluate.evaluate_policy(
+        ScriptedMover(delta=(0.0, 0.0, 0.0)),
+        tmp_path / "other",
+        model="tairnn",
+        checkpoint="x",
+        steps=2,
+        trials_per_area=1,
+        seed=0,
+        progress=False,
+    )
+    for a, b in zip(table["trials"], again["trials"], strict=True):
+        assert a["seed"] == b["seed"] and a["sphere_position_m"] == b["sphere_position_m"]
+        assert a["initial_tool_tip_m"] == b["initial_tool_tip_m"]
+    for area in AREAS:
+        with np.load(tmp_path / "frames" / f"{area}.npz", allow_pickle=False) as npz:
+            assert npz["frames"].shape == (steps, 64, 64, 3) and npz["frames"].dtype == np.uint8
+            assert npz["attention_maps"].shape == (steps, 6, 8, 8)
+            assert npz["attention_points"].shape == (steps, 6, 2)
+            assert npz["tool_tip_m"].shape == (steps + 1, 3)
+            assert str(npz["area"]) == area
+    info = json.loads((tmp_path / "run_info.json").read_text())
+    assert info["trials_per_s"] > 0
