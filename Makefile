@@ -17,6 +17,9 @@ $(STAMP): pyproject.toml
 	@bash scripts/check_system_libs.sh
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'
+	@# torchcodec (pulled in by lerobot) needs system FFmpeg libraries this image lacks; without it LeRobot
+	@# decodes video with PyAV after one warning, instead of a long traceback on every dataset load.
+	$(PY) -m pip uninstall --quiet --yes torchcodec
 	@touch $(STAMP)
 
 setup: $(STAMP)

@@ -99,7 +99,9 @@ def action_latency_ms(policy, calls: int) -> tuple[float, float]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--quick", action="store_true", help="fewer repeats")
     args = parser.parse_args()
     repeats = 2 if args.quick else 4
@@ -131,8 +133,12 @@ def main() -> None:
     print()
     for strides in ((2, 2, 1), (1, 1, 1)):
         for name in ("sarnn", "tairnn"):
-            median, p95 = action_latency_ms(make_policy(name, encoder_strides=strides), 100 if args.quick else 300)
-            print(f"select_action batch 1, {name:<6} strides {strides}: median {median:.2f} ms, p95 {p95:.2f} ms")
+            median, p95 = action_latency_ms(
+                make_policy(name, encoder_strides=strides), 100 if args.quick else 300
+            )
+            print(
+                f"select_action batch 1, {name:<6} strides {strides}: median {median:.2f} ms, p95 {p95:.2f} ms"
+            )
 
 
 if __name__ == "__main__":

@@ -3,7 +3,6 @@
 from dataclasses import dataclass, field
 
 import gym_forceps  # noqa: F401  (forkserver workers re-import this module: it registers the gym ids)
-
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
@@ -49,7 +48,9 @@ class ForcepsEnvConfig(EnvConfig):
                 f"--env.task={self.task!r} is not a forceps task; use one of {sorted(EPISODE_STEPS_BY_TASK)}."
             )
         if self.action_dim not in (7, 8):
-            raise ValueError(f"--env.action_dim must be 7 (pose) or 8 (pose + gripper), got {self.action_dim}.")
+            raise ValueError(
+                f"--env.action_dim must be 7 (pose) or 8 (pose + gripper), got {self.action_dim}."
+            )
         self.features = {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(self.action_dim,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,)),

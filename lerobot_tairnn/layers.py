@@ -196,6 +196,7 @@ class StateQueriedCrossAttention(nn.Module):
         camera_transform: CameraFrameTransform,
         position_center_camera: Tensor,
         position_scale_m: float,
+        query_init_logit_std: float = 1.0,
     ):
         super().__init__()
         self.token_encoder = token_encoder
@@ -207,9 +208,13 @@ class StateQueriedCrossAttention(nn.Module):
         self.register_buffer("position_center_camera", position_center_camera.clone())
         self.position_scale_m = position_scale_m
         # k independent Linear(3 -> C) layers, held as one batched weight.
-        self.query_weight = nn.Parameter(torch.empty(num_points, token_dim, 3))
-        self.query_bias = nn.Parameter(torch.zeros(num_points, token_dim))
-        nn.init.xavier_uniform_(self.query_weight)
+        # Keys are layer-normalised (unit-variance components), so a query with components of std g gives
+        # logits Q K^T / sqrt(C) of std about g * sqrt(2) (weight and bias terms together). A flat softmax over
+        # N tokens learns slowly; starting at the requested logit spread makes the k maps begin peaked, as
+        # SARNN's low-temperature softmax does.
+        gain = query_init_logit_std / math.sqrt(2.0)
+        self.query_weight = nn.Parameter(torch.randn(num_points, token_dim, 3) * gain / math.sqrt(3.0))
+        self.query_bias = nn.Parameter(torch.randn(num_points, token_dim) * gain)
         self.map_shape = tuple(map_shape)
         self.scale = 1.0 / math.sqrt(token_dim)
 
@@ -218,7 +223,9 @@ class StateQueriedCrossAttention(nn.Module):
         return self.key_norm(tokens + self.positional_encoding)
 
     def queries(self, position_base: Tensor) -> Tensor:
-        position = (self.camera_transform(position_base) - self.position_center_camera) / self.position_scale_m
+        position = (
+            self.camera_transform(position_base) - self.position_center_camera
+        ) / self.position_scale_m
         return torch.einsum("kcd,bd->bkc", self.query_weight, position) + self.query_bias  # (B, k, C)
 
     def forward(self, image: Tensor, position_base: Tensor) -> tuple[Tensor, Tensor]:

@@ -13,15 +13,16 @@ phase the paper evaluates.
 """
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import torch
-from torch import Tensor, nn
-
-from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
+from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim.optimizers import AdamConfig
 from lerobot.optim.schedulers import CosineAnnealingWithWarmupSchedulerConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.processor import PolicyAction, PolicyProcessorPipeline, make_default_pre_post_processors
 from lerobot.utils.constants import ACTION, OBS_STATE
+from torch import Tensor, nn
 
 from lerobot_tairnn.augment import AugmentationConfig, augment_images
 from lerobot_tairnn.layers import (
@@ -151,7 +152,9 @@ class PredictiveRNNConfig(PreTrainedConfig):
     @property
     def feature_map_shape(self) -> tuple[int, int]:
         _, height, width = self.image_features[self.image_key].shape
-        return encoder_output_size(height, self.encoder_strides), encoder_output_size(width, self.encoder_strides)
+        return encoder_output_size(height, self.encoder_strides), encoder_output_size(
+            width, self.encoder_strides
+        )
 
     def validate_features(self) -> None:
         """Check the dataset's features fit the model; called when the policy is built."""
@@ -164,7 +167,9 @@ class PredictiveRNNConfig(PreTrainedConfig):
             )
         channels, height, width = self.image_features[self.image_key].shape
         if channels != 3:
-            raise ValueError(f"'{self.image_key}' must be an RGB image (3 channels), got shape {(channels, height, width)}.")
+            raise ValueError(
+                f"'{self.image_key}' must be an RGB image (3 channels), got shape {(channels, height, width)}."
+            )
         for side, size in (("height", height), ("width", width)):
             mapped = encoder_output_size(size, self.encoder_strides)
             if mapped < 2 or decoder_output_size(mapped, self.encoder_strides) != size:
@@ -308,13 +313,20 @@ class PredictiveRNN(nn.Module):
             input_frames[next_valid_of_inputs],
             predicted_points[next_valid],
         )
-        image_loss = nn.functional.mse_loss(rebuilt, target_frames) if len(target_frames) else rebuilt.sum() * 0
+        image_loss = (
+            nn.functional.mse_loss(rebuilt, target_frames) if len(target_frames) else rebuilt.sum() * 0
+        )
         total = (
             cfg.state_loss_weight * state_loss
             + cfg.image_loss_weight * image_loss
             + attention_weight * attention_loss
         )
-        return {"loss": total, "state_loss": state_loss, "image_loss": image_loss, "attention_loss": attention_loss}
+        return {
+            "loss": total,
+            "state_loss": state_loss,
+            "image_loss": image_loss,
+            "attention_loss": attention_loss,
+        }
 
 
 def s_curve(step: int, warmup_steps: int) -> float:
@@ -348,7 +360,9 @@ class PredictiveRNNPolicy(PreTrainedPolicy):
     config_class = PredictiveRNNConfig
     name = "predictive_rnn"
 
-    def __init__(self, config: PredictiveRNNConfig, dataset_stats: dict | None = None, dataset_meta=None, **kwargs):
+    def __init__(
+        self, config: PredictiveRNNConfig, dataset_stats: dict | None = None, dataset_meta=None, **kwargs
+    ):
         super().__init__(config)
         config.validate_features()
         stats = dataset_stats or {}
@@ -379,7 +393,9 @@ class PredictiveRNNPolicy(PreTrainedPolicy):
         state = batch.get(OBS_STATE)
         if image is None or state is None:
             missing = [k for k, v in ((cfg.image_key, image), (OBS_STATE, state)) if v is None]
-            raise ValueError(f"The batch lacks {missing}; {cfg.type} needs the camera image and the robot state.")
+            raise ValueError(
+                f"The batch lacks {missing}; {cfg.type} needs the camera image and the robot state."
+            )
         expected = tuple(cfg.image_features[cfg.image_key].shape)
         if tuple(image.shape[-3:]) != expected:
             raise ValueError(
@@ -444,3 +460,15 @@ class PredictiveRNNPolicy(PreTrainedPolicy):
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         """A chunk of one step (B, 1, action_dim): the recurrence predicts one step ahead."""
         return self.select_action(batch)[:, None]
+
+
+def make_predictive_rnn_pre_post_processors(
+    config: PredictiveRNNConfig,
+    dataset_stats: dict[str, dict[str, Tensor]] | None = None,
+) -> tuple[
+    PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
+    PolicyProcessorPipeline[PolicyAction, PolicyAction],
+]:
+    """LeRobot's standard pipelines for SARNN and TAIRNN: rename, batch, device and min-max normalisation of
+    state and action on the way in; unnormalisation of the action and a move to the CPU on the way out."""
+    return make_default_pre_post_processors(config, dataset_stats, normalizer_device=config.device)

@@ -16,5 +16,12 @@ def small_dataset(tmp_path_factory):
     from lerobot_tairnn.record import main
 
     root = tmp_path_factory.mktemp("datasets") / "small"
-    main([f"--dataset.repo_id={SMALL_REPO_ID}", f"--dataset.root={root}", "--dataset.num_episodes=3", "--seed=7"])
+    main(
+        [
+            f"--dataset.repo_id={SMALL_REPO_ID}",
+            f"--dataset.root={root}",
+            "--dataset.num_episodes=3",
+            "--seed=7",
+        ]
+    )
     return SMALL_REPO_ID, root

@@ -45,7 +45,9 @@ def test_heatmap_then_soft_argmax_recovers_the_point():
     generator = HeatmapGenerator(32, 32, heatmap_size=0.005)
     point = torch.tensor([[[0.3, 0.6]]])
     heatmaps = generator(point)
-    assert torch.allclose(expected_coordinates(heatmaps / heatmaps.sum(dim=(-1, -2), keepdim=True)), point, atol=0.02)
+    assert torch.allclose(
+        expected_coordinates(heatmaps / heatmaps.sum(dim=(-1, -2), keepdim=True)), point, atol=0.02
+    )
 
 
 def test_camera_transform_of_a_known_pose():

@@ -31,7 +31,11 @@ def make(name, **overrides):
     config_cls, policy_cls, _, extra = MODELS[name]
     inputs, outputs = features()
     config = config_cls(
-        input_features=inputs, output_features=outputs, device="cpu", push_to_hub=False, **{**extra, **overrides}
+        input_features=inputs,
+        output_features=outputs,
+        device="cpu",
+        push_to_hub=False,
+        **{**extra, **overrides},
     )
     return policy_cls(config, dataset_stats=STATS)
 
@@ -185,9 +189,13 @@ def test_missing_state_feature_names_it():
 def test_bad_batches_are_named(name):
     policy = make(name).eval()
     with pytest.raises(ValueError, match="observation.image' has shape"):
-        policy.select_action({"observation.image": torch.rand(1, 3, 32, 32), "observation.state": torch.zeros(1, 7)})
+        policy.select_action(
+            {"observation.image": torch.rand(1, 3, 32, 32), "observation.state": torch.zeros(1, 7)}
+        )
     with pytest.raises(ValueError, match="width 6"):
-        policy.select_action({"observation.image": torch.rand(1, 3, 64, 64), "observation.state": torch.zeros(1, 6)})
+        policy.select_action(
+            {"observation.image": torch.rand(1, 3, 64, 64), "observation.state": torch.zeros(1, 6)}
+        )
     nan_state = torch.zeros(1, 7)
     nan_state[0, 2] = float("nan")
     with pytest.raises(ValueError, match="NaN"):

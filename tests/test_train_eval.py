@@ -88,16 +88,20 @@ def test_lerobot_eval_runs_the_checkpoint(trained, tmp_path):
 
 
 def test_from_pretrained_matches_a_fresh_load(trained):
-    import lerobot_tairnn  # noqa: F401
     from lerobot.configs import PreTrainedConfig
     from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+    import lerobot_tairnn  # noqa: F401
 
     _, out, _ = trained
     checkpoint = out / "checkpoints" / "last" / "pretrained_model"
     config = PreTrainedConfig.from_pretrained(checkpoint)
     policies = [get_policy_class(config.type).from_pretrained(checkpoint) for _ in range(2)]
     pre, post = make_pre_post_processors(config, pretrained_path=checkpoint)
-    obs = {"observation.image": torch.rand(1, 3, 64, 64), "observation.state": torch.tensor([[0.0, 0.0, 0.05, 1, 0, 0, 0]])}
+    obs = {
+        "observation.image": torch.rand(1, 3, 64, 64),
+        "observation.state": torch.tensor([[0.0, 0.0, 0.05, 1, 0, 0, 0]]),
+    }
     actions = [post(p.select_action(pre(dict(obs)))) for p in policies]
     assert torch.equal(actions[0], actions[1])
     assert actions[0].shape == (1, 7)

@@ -1,19 +1,6 @@
-from typing import Any
+"""Processors of the sarnn policy: LeRobot's standard normalisation pipelines, shared with the other model."""
 
-import torch
+from lerobot_tairnn.predictive_rnn import make_predictive_rnn_pre_post_processors
 
-from lerobot.processor import PolicyAction, PolicyProcessorPipeline, make_default_pre_post_processors
-
-from lerobot_tairnn.policies.sarnn.configuration_sarnn import SARNNConfig
-
-
-def make_sarnn_pre_post_processors(
-    config: SARNNConfig,
-    dataset_stats: dict[str, dict[str, torch.Tensor]] | None = None,
-) -> tuple[
-    PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
-    PolicyProcessorPipeline[PolicyAction, PolicyAction],
-]:
-    """LeRobot's standard pipelines: rename, batch, device and min-max normalisation of state and action on
-    the way in; unnormalisation of the action and a move to the CPU on the way out."""
-    return make_default_pre_post_processors(config, dataset_stats, normalizer_device=config.device)
+# LeRobot looks this factory up by name (make_<type>_pre_post_processors).
+make_sarnn_pre_post_processors = make_predictive_rnn_pre_post_processors

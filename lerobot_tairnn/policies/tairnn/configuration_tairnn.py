@@ -21,11 +21,15 @@ class TAIRNNConfig(PredictiveRNNConfig):
             dataset lerobot-tairnn-record wrote; a real-robot user sets it by flag. Saved with checkpoints.
         position_scale_m: camera-frame positions are centred on the data's mean and divided by this (m),
             so the query layers see inputs of order one.
+        query_init_logit_std: initial spread of the attention logits Q K^T / sqrt(C), set through the
+            initialisation of the k query layers; about 1 is a near-uniform softmax over the tokens, which
+            learns slowly, 5 starts the maps peaked like SARNN's low-temperature spatial softmax.
     """
 
     token_dim: int = 16
     camera_pose: list[float] | None = None
     position_scale_m: float = 0.05
+    query_init_logit_std: float = 5.0
 
     def __post_init__(self):
         super().__post_init__()

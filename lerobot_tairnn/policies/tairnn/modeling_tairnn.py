@@ -25,7 +25,9 @@ class TAIRNNPolicy(PredictiveRNNPolicy):
             )
         config.camera_pose = validate_camera_pose(config.camera_pose)
         if config.robot_state_feature.shape[0] < 3:
-            raise ValueError("TAIRNN reads the end-effector position from the first 3 values of observation.state.")
+            raise ValueError(
+                "TAIRNN reads the end-effector position from the first 3 values of observation.state."
+            )
         transform = CameraFrameTransform(config.camera_pose)
         with torch.no_grad():
             center = transform(state_scaler.to_raw(torch.zeros(state_scaler.low.shape))[:3])
@@ -39,4 +41,5 @@ class TAIRNNPolicy(PredictiveRNNPolicy):
             transform,
             center,
             config.position_scale_m,
+            config.query_init_logit_std,
         )
