@@ -208,13 +208,14 @@ class StateQueriedCrossAttention(nn.Module):
         self.register_buffer("position_center_camera", position_center_camera.clone())
         self.position_scale_m = position_scale_m
         # k independent Linear(3 -> C) layers, held as one batched weight.
-        # Keys are layer-normalised (unit-variance components), so a query with components of std g gives
-        # logits Q K^T / sqrt(C) of std about g * sqrt(2) (weight and bias terms together). A flat softmax over
-        # N tokens learns slowly; starting at the requested logit spread makes the k maps begin peaked, as
-        # SARNN's low-temperature softmax does.
-        gain = query_init_logit_std / math.sqrt(2.0)
-        self.query_weight = nn.Parameter(torch.randn(num_points, token_dim, 3) * gain / math.sqrt(3.0))
-        self.query_bias = nn.Parameter(torch.randn(num_points, token_dim) * gain)
+        # Keys are layer-normalised (unit-variance components), so query components of std g give logits
+        # Q K^T / sqrt(C) of std about g. A flat softmax over N tokens learns slowly, so the bias (the part of
+        # each query that looks for the same content wherever the tool is) starts at the requested spread and
+        # the k maps begin peaked, as SARNN's low-temperature softmax does; the position-dependent weights
+        # start at the usual Xavier scale.
+        self.query_weight = nn.Parameter(torch.empty(num_points, token_dim, 3))
+        nn.init.xavier_uniform_(self.query_weight)
+        self.query_bias = nn.Parameter(torch.randn(num_points, token_dim) * query_init_logit_std)
         self.map_shape = tuple(map_shape)
         self.scale = 1.0 / math.sqrt(token_dim)
 

@@ -1,0 +1,55 @@
+"""`make demo` end to end on a tiny budget: record, stock lerobot-train for both models, evaluate, figures,
+report; then a rerun reuses every stage."""
+
+import json
+from pathlib import Path
+
+from lerobot_tairnn.demo import main
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
+
+def tiny_configs(directory: Path) -> Path:
+    """The real quick configs, cut to a few optimiser steps."""
+    directory.mkdir()
+    for model in ("sarnn", "tairnn"):
+        config = json.loads((CONFIGS / f"train_{model}_quick.json").read_text())
+        config.update(steps=3, save_freq=3, log_freq=1, batch_size=2, num_workers=0)
+        config["policy"]["sequence_length"] = 8
+        (directory / f"train_{model}_quick.json").write_text(json.dumps(config))
+    return directory
+
+
+def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
+    out = tmp_path / "demo"
+    args = [
+        f"--output_dir={out}",
+        f"--config_dir={tiny_configs(tmp_path / 'configs')}",
+        "--num_episodes=2",
+        "--trials_per_area=1",
+        "--steps=8",
+        "--levels",
+        "paper",
+    ]
+    main(args)
+    report = (out / "report.md").read_text()
+    assert "Table I" in report and "SARNN" in report and "TAIRNN" in report
+    for model in ("sarnn", "tairnn"):
+        table = json.loads((out / model / "table1.json").read_text())
+        assert table["model"] == model
+        assert set(table["areas"]) == {"I", "II", "III", "IV", "V"}
+        assert table["overall"]["n"] == 5
+    for figure in (
+        "fig5_trajectories.png",
+        "fig6_distance.png",
+        "fig7_attention_points.png",
+        "fig8_attention_maps.png",
+    ):
+        assert (out / "figures" / figure).stat().st_size > 1000
+    stages = json.loads((out / "stages.json").read_text())
+    checkpoint = out / "train" / "tairnn" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors"
+    mtime = checkpoint.stat().st_mtime
+    main(args)  # everything is done: nothing is redone
+    assert checkpoint.stat().st_mtime == mtime
+    rerun = json.loads((out / "stages.json").read_text())
+    assert all(rerun[name]["status"] == "reused" for name in rerun if name in stages and name != "report")
