@@ -29,7 +29,7 @@ class TAIRNNConfig(PredictiveRNNConfig):
     token_dim: int = 16
     camera_pose: list[float] | None = None
     position_scale_m: float = 0.05
-    query_init_logit_std: float = 5.0
+    query_init_logit_std: float = 10.0
 
     def __post_init__(self):
         super().__post_init__()
