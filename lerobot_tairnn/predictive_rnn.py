@@ -375,8 +375,17 @@ class PredictiveRNNPolicy(PreTrainedPolicy):
         self.register_buffer("optimizer_steps", torch.zeros((), dtype=torch.long))
         self.reset()
 
+    # Shown on the Hub model card that `lerobot-train --policy.repo_id=...` pushes.
+    model_card_intro = ""
+
     def make_attention(self, config, state_scaler: MinMaxScaler, dataset_meta) -> nn.Module:
         raise NotImplementedError
+
+    def generate_model_card(self, *args, **kwargs):
+        """LeRobot's model card with a section naming the model and the paper it comes from."""
+        card = super().generate_model_card(*args, **kwargs)
+        card.text = f"{self.model_card_intro}\n\n{card.text}" if self.model_card_intro else card.text
+        return card
 
     def get_optim_params(self) -> dict:
         return self.parameters()

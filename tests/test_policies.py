@@ -204,3 +204,12 @@ def test_bad_batches_are_named(name):
     batch["action"][0, 0, 0] = float("inf")
     with pytest.raises(ValueError, match="'action' contains NaN or inf"):
         policy.forward(batch)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_model_card_names_the_policy_and_its_paper(name, monkeypatch):
+    # LeRobot validates the card's YAML against the Hub's API; tests are offline.
+    monkeypatch.setattr("huggingface_hub.repocard.RepoCard.validate", lambda self, *args, **kwargs: None)
+    card = make(name).generate_model_card("local/forceps15", name, None, None)
+    assert f"## {name.upper()}" in card.text
+    assert "lerobot" in card.content

@@ -10,6 +10,13 @@ class SARNNPolicy(PredictiveRNNPolicy):
 
     config_class = SARNNConfig
     name = "sarnn"
+    model_card_intro = (
+        "## SARNN\n\nSpatial Attention RNN (Ichiwara et al., *Spatial Attention Point Network for Deep-learning-"
+        "based Robust Autonomous Robot Motion Generation*; reference implementation: "
+        "[EIPL](https://github.com/ogata-lab/eipl)), the baseline of the TAIRNN paper, packaged by "
+        "lerobot-tairnn: attention points from the image alone (spatial softmax), an LSTM predicting the "
+        "next robot state, attention points and image."
+    )
 
     def make_attention(self, config: SARNNConfig, state_scaler: MinMaxScaler, dataset_meta) -> nn.Module:
         encoder = ConvEncoder(config.encoder_channels, config.num_attention_points, config.encoder_strides)

@@ -12,6 +12,13 @@ class TAIRNNPolicy(PredictiveRNNPolicy):
 
     config_class = TAIRNNConfig
     name = "tairnn"
+    model_card_intro = (
+        "## TAIRNN\n\nTask-Attentive Informed RNN, from *TAIRNN: autonomous surgical-robot control by visual "
+        "attention conditioned on the robot's own state* (a forceps approach task with the Saroa surgical "
+        "robot; compared with SARNN, Ichiwara et al.), packaged by lerobot-tairnn: a cross-attention whose "
+        "queries come from the end-effector position in the camera frame selects k attention points; an LSTM "
+        "predicts the next robot state, attention points and image."
+    )
 
     def make_attention(self, config: TAIRNNConfig, state_scaler: MinMaxScaler, dataset_meta) -> nn.Module:
         if config.camera_pose is None and dataset_meta is not None:
