@@ -13,11 +13,11 @@ class TAIRNNPolicy(PredictiveRNNPolicy):
     config_class = TAIRNNConfig
     name = "tairnn"
     model_card_intro = (
-        "## TAIRNN\n\nTask-Attentive Informed RNN, from *TAIRNN: autonomous surgical-robot control by visual "
-        "attention conditioned on the robot's own state* (a forceps approach task with the Saroa surgical "
-        "robot; compared with SARNN, Ichiwara et al.), packaged by lerobot-tairnn: a cross-attention whose "
-        "queries come from the end-effector position in the camera frame selects k attention points; an LSTM "
-        "predicts the next robot state, attention points and image."
+        "## TAIRNN\n\nTask-Attentive Informed RNN: the TAIRNN paper's state-conditioned cross-attention inside "
+        "SARNN's deep-predictive-learning framework (Ichiwara et al.), evaluated there on a forceps approach "
+        "task with the Saroa surgical robot; packaged by lerobot-tairnn. A cross-attention whose queries come "
+        "from the end-effector position in the camera frame selects k attention points; an LSTM predicts the "
+        "next robot state, attention points and image."
     )
 
     def make_attention(self, config: TAIRNNConfig, state_scaler: MinMaxScaler, dataset_meta) -> nn.Module:
