@@ -582,15 +582,11 @@ def run_demo(
     return report
 
 
-def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--output_dir", type=Path, default=Path("outputs/demo"))
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags `make demo` and `make study` share: evaluation protocol, configs, levels, --force."""
     parser.add_argument(
         "--trials_per_area", type=int, default=10, help="evaluation trials per area (paper: 3)"
     )
-    parser.add_argument("--num_episodes", type=int, default=15, help="demonstrations to record (paper: 15)")
     parser.add_argument(
         "--seed", type=int, default=0, help="seed of the recording and of the evaluation trials"
     )
@@ -610,10 +606,23 @@ def main(argv: Sequence[str] | None = None) -> None:
         help="disturbance levels to evaluate (paper is always evaluated)",
     )
     parser.add_argument("--force", action="store_true", help="redo every stage even when its output exists")
-    args = parser.parse_args(argv)
+
+
+def setup_logging() -> None:
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s", datefmt="%H:%M:%S", force=True
     )
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--output_dir", type=Path, default=Path("outputs/demo"))
+    parser.add_argument("--num_episodes", type=int, default=15, help="demonstrations to record (paper: 15)")
+    add_run_arguments(parser)
+    args = parser.parse_args(argv)
+    setup_logging()
     report = run_demo(
         args.output_dir,
         args.trials_per_area,

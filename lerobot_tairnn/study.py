@@ -220,26 +220,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--output_dir", type=Path, default=Path("outputs/study"))
     parser.add_argument("--demos", type=int, nargs="+", default=[15, 45, 135], help="demonstration counts")
     parser.add_argument(
-        "--levels", nargs="+", default=list(demo.DISTRACTOR_LEVELS), choices=demo.DISTRACTOR_LEVELS
-    )
-    parser.add_argument("--trials_per_area", type=int, default=10)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--steps", type=int, default=100, help="control steps per evaluation trial")
-    parser.add_argument("--batch_size", type=int, default=5, help="envs stepped together during evaluation")
-    parser.add_argument(
         "--demo_dir",
         type=Path,
         default=Path("outputs/demo"),
         help="a `make demo` output to reuse for its demonstration count",
     )
-    parser.add_argument(
-        "--config_dir", type=Path, default=None, help="folder with the train_<model>_quick.json"
-    )
-    parser.add_argument("--force", action="store_true", help="redo every stage even when its output exists")
+    demo.add_run_arguments(parser)
     args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s", datefmt="%H:%M:%S", force=True
-    )
+    demo.setup_logging()
     report = run_study(
         args.output_dir,
         args.demos,
