@@ -5,15 +5,16 @@
 Stages (each is reused when its output is already complete, unless --force):
     1. record   the default 15-episode dataset (lerobot-tairnn-record) -> <out>/data
                 (a partial dataset is completed with --resume=true)
-    2. train    SARNN and TAIRNN with the stock lerobot-train and configs/train_<model>_quick.json
-                -> <out>/train/<model> (a partial run resumes from its last checkpoint)
+    2. train    SARNN and TAIRNN with the stock lerobot-train and configs/train_<model>_quick.json,
+                side by side with one core each -> <out>/train/<model>, output in <out>/train/<model>.log
+                (a partial run resumes from its last checkpoint)
     3. eval     both models under distractors paper -> <out>/<model>/table1.json (with frames for the
                 figures), and none / strong -> <out>/<model>-<distractors>/table1.json
     4. figures  Figs. 5-8 and rollout videos -> <out>/figures/
     5. report   <out>/report.md: Table I beside the paper's numbers, success rates, figures, the
                 disturbance comparison, the machine, the date and the wall time of every stage.
 
-The library functions here (`record_dataset`, `train_policy`, `evaluate_model`, ...) are shared with
+The library functions here (`record_dataset`, `train_models`, `evaluate_model`, ...) are shared with
 `lerobot_tairnn.study`.
 """
 
@@ -25,13 +26,18 @@ import os
 import platform
 import shutil
 import subprocess
-import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from lerobot_tairnn import trial_stats
+from lerobot_tairnn.training_jobs import (
+    TrainJob,
+    checkpoint_path,
+    console_script,
+    run_training_jobs,
+)
 from lerobot_tairnn.trial_stats import AREAS, PAPER_TABLE1
 
 MODELS = ("sarnn", "tairnn")
@@ -50,17 +56,6 @@ log = logging.getLogger("lerobot_tairnn.demo")
 
 
 # ---------------------------------------------------------------------------------------------- helpers
-
-
-def console_script(name: str) -> str:
-    """Path of a console script of this environment (beside the running python), else from PATH."""
-    beside = Path(sys.executable).parent / name
-    if beside.is_file():
-        return str(beside)
-    found = shutil.which(name)
-    if found is None:
-        raise FileNotFoundError(f"{name} not found; install the project (pip install -e .) in this env")
-    return found
 
 
 def run_command(cmd: Sequence[str], log_path: Path | None = None) -> None:
@@ -138,85 +133,15 @@ def record_dataset(
 # -------------------------------------------------------------------------------------------- training
 
 
-def checkpoint_path(train_dir: Path) -> Path:
-    """The final checkpoint folder lerobot-train writes (`checkpoints/last/pretrained_model`)."""
-    return Path(train_dir) / "checkpoints" / "last" / "pretrained_model"
-
-
-def configured_steps(config_path: Path) -> int | None:
-    """Training steps set in a train config json (None when it leaves LeRobot's default)."""
-    steps = json.loads(Path(config_path).read_text()).get("steps")
-    return int(steps) if steps is not None else None
-
-
-def last_checkpoint_step(train_dir: Path) -> int | None:
-    """Step of the `last` checkpoint of a training run, None when it has none."""
-    last = Path(train_dir) / "checkpoints" / "last"
-    if not (last / "pretrained_model" / "config.json").is_file():
-        return None
-    try:
-        return int(last.resolve().name)
-    except ValueError:
-        steps = json.loads((last / "pretrained_model" / "train_config.json").read_text()).get("steps")
-        return int(steps) if steps is not None else None
-
-
-def training_complete(train_dir: Path, config_path: Path) -> bool:
-    """Whether the run at `train_dir` reached the configured number of steps."""
-    step = last_checkpoint_step(train_dir)
-    if step is None:
-        return False
-    wanted = configured_steps(config_path)
-    if wanted is None:
-        wanted = json.loads((checkpoint_path(train_dir) / "train_config.json").read_text()).get("steps", step)
-    return step >= int(wanted)
-
-
 def train_config_path(model: str, config_dir: Path | None = None) -> Path:
     """`configs/train_<model>_quick.json` (or the same name under `config_dir`)."""
     return Path(config_dir or CONFIG_DIR) / f"train_{model}_quick.json"
 
 
-def train_policy(
-    model: str,
-    data_root: Path,
-    train_dir: Path,
-    config_path: Path | None = None,
-    force: bool = False,
-    repo_id: str = "local/forceps15",
-) -> str:
-    """Train `model` with the stock lerobot-train; reuse a finished run, resume a partial one."""
-    train_dir = Path(train_dir)
-    config_path = Path(config_path or train_config_path(model))
-    if not config_path.is_file():
-        raise FileNotFoundError(f"train config {config_path} not found")
-    if force and train_dir.exists():
-        shutil.rmtree(train_dir)
-    if training_complete(train_dir, config_path):
-        log.info("%s already trained at %s: reused", model, checkpoint_path(train_dir))
-        return "reused"
-    if last_checkpoint_step(train_dir) is not None:
-        resume_config = checkpoint_path(train_dir) / "train_config.json"
-        log.info("resuming %s from %s", model, resume_config)
-        run_command([console_script("lerobot-train"), f"--config_path={resume_config}", "--resume=true"])
-    else:
-        if train_dir.exists():  # a run killed before its first checkpoint: start over
-            shutil.rmtree(train_dir)
-        train_dir.parent.mkdir(parents=True, exist_ok=True)
-        run_command(
-            [
-                console_script("lerobot-train"),
-                f"--config_path={config_path}",
-                f"--dataset.repo_id={repo_id}",
-                f"--dataset.root={data_root}",
-                f"--output_dir={train_dir}",
-            ]
-        )
-    if not training_complete(train_dir, config_path):
-        raise RuntimeError(
-            f"lerobot-train finished but {checkpoint_path(train_dir)} is not the final checkpoint"
-        )
-    return "ran"
+def train_models(jobs: Sequence[TrainJob], force: bool = False) -> str:
+    """Train every job with the stock lerobot-train, side by side (see `training_jobs`); "ran" or "reused"."""
+    status = run_training_jobs(jobs, force)
+    return "ran" if "ran" in status.values() else "reused"
 
 
 # ------------------------------------------------------------------------------------------ evaluation
@@ -541,18 +466,11 @@ def run_demo(
     data_root = output_dir / "data"
     repo_id = f"local/forceps{num_episodes}"
     timer.run("record", lambda: record_dataset(data_root, num_episodes, seed, force, repo_id))
-    for model in MODELS:
-        timer.run(
-            f"train {model}",
-            lambda m=model: train_policy(
-                m,
-                data_root,
-                output_dir / "train" / m,
-                train_config_path(m, config_dir),
-                force=force,
-                repo_id=repo_id,
-            ),
-        )
+    jobs = [
+        TrainJob(m, data_root, output_dir / "train" / m, train_config_path(m, config_dir), repo_id)
+        for m in MODELS
+    ]
+    timer.run(f"train {' + '.join(MODELS)}", lambda: train_models(jobs, force))
     for level in ("paper", *[lv for lv in levels if lv != "paper"]):
         for model in MODELS:
             timer.run(

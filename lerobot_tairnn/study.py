@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_tairnn import demo, trial_stats
+from lerobot_tairnn.training_jobs import TrainJob, checkpoint_path, training_complete
 from lerobot_tairnn.trial_stats import AREAS
 
 SUCCESS_TARGET = 0.8  # the study's goal: TAIRNN succeeds in >= 80 % of the trials of every area
@@ -48,7 +49,7 @@ def demo_run_reusable(demo_dir: Path, demos: int, seed: int, config_dir: Path | 
         if recorded_seed is not None and int(recorded_seed) != seed:
             return False
     return all(
-        demo.training_complete(Path(demo_dir) / "train" / m, demo.train_config_path(m, config_dir))
+        training_complete(Path(demo_dir) / "train" / m, demo.train_config_path(m, config_dir))
         for m in demo.MODELS
     )
 
@@ -175,20 +176,18 @@ def run_study(
                 lambda r=data_root, n=n, rid=repo_id: demo.record_dataset(r, n, seed, force, rid),
             )
             train_dirs = {m: output_dir / "train" / f"{m}-{n}demos" for m in demo.MODELS}
-            for m in demo.MODELS:
-                timer.run(
-                    f"train {m} {n}",
-                    lambda m=m, r=data_root, rid=repo_id, td=train_dirs: demo.train_policy(
-                        m, r, td[m], demo.train_config_path(m, config_dir), force=force, repo_id=rid
-                    ),
-                )
+            jobs = [
+                TrainJob(m, data_root, train_dirs[m], demo.train_config_path(m, config_dir), repo_id)
+                for m in demo.MODELS
+            ]
+            timer.run(f"train {n}", lambda jobs=jobs: demo.train_models(jobs, force))
         for lv in levels:
             for m in demo.MODELS:
                 eval_dir = output_dir / run_name(m, n, lv)
                 timer.run(
                     f"eval {m} {n} ({lv})",
                     lambda m=m, d=eval_dir, lv=lv, td=train_dirs: demo.evaluate_model(
-                        demo.checkpoint_path(td[m]),
+                        checkpoint_path(td[m]),
                         d,
                         lv,
                         trials_per_area,

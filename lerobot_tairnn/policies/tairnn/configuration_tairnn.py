@@ -26,7 +26,7 @@ class TAIRNNConfig(PredictiveRNNConfig):
             learns slowly, 5 starts the maps peaked like SARNN's low-temperature spatial softmax.
     """
 
-    token_dim: int = 16
+    token_dim: int = 32
     camera_pose: list[float] | None = None
     position_scale_m: float = 0.05
     query_init_logit_std: float = 10.0

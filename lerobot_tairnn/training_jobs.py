@@ -1,0 +1,200 @@
+"""Training runs of `make demo` and `make study`: the stock lerobot-train, several at once.
+
+On the 2-core CPU this project targets, one lerobot-train with two threads is only about 1.5x faster than
+with one (small convolutions do not scale across cores), so two models trained side by side with one
+thread each finish the pair about 1.5x sooner than one after the other. `run_training_jobs` starts every
+unfinished run, gives each an equal share of the cores, writes each run's output to `<train_dir>.log`
+and shows one progress bar per run, read from those logs.
+"""
+
+import json
+import logging
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+log = logging.getLogger("lerobot_tairnn.training_jobs")
+
+# lerobot-train's progress bar prints "  123/1500 [" on every update.
+PROGRESS_PATTERN = re.compile(rb"(\d+)/(\d+) \[")
+
+
+def console_script(name: str) -> str:
+    """Path of a console script of this environment (beside the running python), else from PATH."""
+    beside = Path(sys.executable).parent / name
+    if beside.is_file():
+        return str(beside)
+    found = shutil.which(name)
+    if found is None:
+        raise FileNotFoundError(f"{name} not found; install the project (pip install -e .) in this env")
+    return found
+
+
+def checkpoint_path(train_dir: Path) -> Path:
+    """The final checkpoint folder lerobot-train writes (`checkpoints/last/pretrained_model`)."""
+    return Path(train_dir) / "checkpoints" / "last" / "pretrained_model"
+
+
+def configured_steps(config_path: Path) -> int | None:
+    """Training steps set in a train config json (None when it leaves LeRobot's default)."""
+    steps = json.loads(Path(config_path).read_text()).get("steps")
+    return int(steps) if steps is not None else None
+
+
+def last_checkpoint_step(train_dir: Path) -> int | None:
+    """Step of the `last` checkpoint of a training run, None when it has none."""
+    last = Path(train_dir) / "checkpoints" / "last"
+    if not (last / "pretrained_model" / "config.json").is_file():
+        return None
+    try:
+        return int(last.resolve().name)
+    except ValueError:
+        steps = json.loads((last / "pretrained_model" / "train_config.json").read_text()).get("steps")
+        return int(steps) if steps is not None else None
+
+
+def training_complete(train_dir: Path, config_path: Path) -> bool:
+    """Whether the run at `train_dir` reached the configured number of steps."""
+    step = last_checkpoint_step(train_dir)
+    if step is None:
+        return False
+    wanted = configured_steps(config_path)
+    if wanted is None:
+        wanted = json.loads((checkpoint_path(train_dir) / "train_config.json").read_text()).get("steps", step)
+    return step >= int(wanted)
+
+
+@dataclass
+class TrainJob:
+    """One lerobot-train run: `model` trained on the dataset at `data_root` into `train_dir`."""
+
+    model: str
+    data_root: Path
+    train_dir: Path
+    config_path: Path
+    repo_id: str
+
+    @property
+    def log_path(self) -> Path:
+        return Path(f"{self.train_dir}.log")
+
+    def command(self, force: bool = False) -> list[str] | None:
+        """The lerobot-train command still needed (a resume for a partial run), None when it is done."""
+        train_dir = Path(self.train_dir)
+        if not Path(self.config_path).is_file():
+            raise FileNotFoundError(f"train config {self.config_path} not found")
+        if force and train_dir.exists():
+            shutil.rmtree(train_dir)
+        if training_complete(train_dir, self.config_path):
+            log.info("%s already trained at %s: reused", self.model, checkpoint_path(train_dir))
+            return None
+        if last_checkpoint_step(train_dir) is not None:
+            resume_config = checkpoint_path(train_dir) / "train_config.json"
+            log.info("resuming %s from %s", self.model, resume_config)
+            return [console_script("lerobot-train"), f"--config_path={resume_config}", "--resume=true"]
+        if train_dir.exists():  # a run killed before its first checkpoint: start over
+            shutil.rmtree(train_dir)
+        train_dir.parent.mkdir(parents=True, exist_ok=True)
+        return [
+            console_script("lerobot-train"),
+            f"--config_path={self.config_path}",
+            f"--dataset.repo_id={self.repo_id}",
+            f"--dataset.root={self.data_root}",
+            f"--output_dir={train_dir}",
+        ]
+
+
+def cores() -> int:
+    """CPU cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def read_progress(log_path: Path) -> tuple[int, int] | None:
+    """(step, total) of the last progress-bar update in a lerobot-train log, None before the first."""
+    try:
+        with open(log_path, "rb") as f:
+            f.seek(max(0, f.seek(0, os.SEEK_END) - 4096))
+            matches = PROGRESS_PATTERN.findall(f.read())
+    except FileNotFoundError:
+        return None
+    return (int(matches[-1][0]), int(matches[-1][1])) if matches else None
+
+
+def log_tail(log_path: Path, lines: int = 15) -> str:
+    text = Path(log_path).read_bytes().decode(errors="replace").replace("\r", "\n")
+    return "\n".join(line for line in text.splitlines() if line.strip())[-4000:].rsplit("\n", lines)[-1]
+
+
+def run_training_jobs(jobs: Sequence[TrainJob], force: bool = False, parallel: int | None = None) -> dict:
+    """Run every unfinished job with the stock lerobot-train, up to `parallel` at once (default: as many
+    as there are jobs and cores), each with an equal share of the cores.
+
+    Returns {model: "ran" | "reused"}. Raises when a run fails, after the others have finished, naming the
+    log that holds its output.
+    """
+    pending = [(job, cmd) for job in jobs if (cmd := job.command(force)) is not None]
+    status = {job.model: "reused" for job in jobs}
+    if not pending:
+        return status
+    parallel = max(1, min(parallel or cores(), len(pending)))
+    threads = max(1, cores() // parallel)
+    env = {
+        **os.environ,
+        "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+        "OMP_NUM_THREADS": str(threads),
+        "MKL_NUM_THREADS": str(threads),
+    }
+    log.info("training %d run(s), %d at a time with %d thread(s) each", len(pending), parallel, threads)
+    queue, running, failed = list(pending), [], []
+    bars: dict[str, tqdm] = {}
+    try:
+        while queue or running:
+            while queue and len(running) < parallel:
+                job, cmd = queue.pop(0)
+                log.info("$ %s  > %s", " ".join(cmd), job.log_path)
+                with open(job.log_path, "ab") as out:
+                    process = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
+                running.append((job, process))
+                bars[job.model] = tqdm(desc=f"train {job.model}", unit="step", position=len(bars), leave=True)
+            time.sleep(2.0)
+            for job, process in list(running):
+                progress = read_progress(job.log_path)
+                if progress is not None:
+                    bar = bars[job.model]
+                    bar.total = progress[1]
+                    bar.update(progress[0] - bar.n)
+                if process.poll() is None:
+                    continue
+                running.remove((job, process))
+                if process.returncode != 0 or not training_complete(job.train_dir, job.config_path):
+                    failed.append(job)
+                    log.error(
+                        "lerobot-train for %s failed (exit %s); its output is in %s:\n%s",
+                        job.model,
+                        process.returncode,
+                        job.log_path,
+                        log_tail(job.log_path),
+                    )
+                else:
+                    status[job.model] = "ran"
+    finally:
+        for _, process in running:  # interrupted: stop the children, their checkpoints stay for a resume
+            process.terminate()
+        for bar in bars.values():
+            bar.close()
+    if failed:
+        raise RuntimeError(
+            "training failed for " + ", ".join(f"{job.model} (see {job.log_path})" for job in failed)
+        )
+    return status
