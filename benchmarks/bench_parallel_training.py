@@ -64,7 +64,8 @@ def main() -> None:
         results = manager.dict()
         start_at = time.time() + 15.0  # both have built their models and warmed up by then
         workers = [
-            ctx.Process(target=_worker, args=(name, threads, args.seconds, start_at, results)) for name in models
+            ctx.Process(target=_worker, args=(name, threads, args.seconds, start_at, results))
+            for name in models
         ]
         for worker in workers:
             worker.start()

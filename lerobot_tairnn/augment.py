@@ -15,6 +15,8 @@ class AugmentationConfig:
         brightness: images are scaled by a factor drawn from [1 - brightness, 1 + brightness].
         contrast: range of the contrast factor (blend with the image mean).
         saturation: range of the saturation factor (blend with the grey image).
+        hue: hue shifts drawn from [-hue, hue] turns (a rotation of the chroma plane, which keeps the luma).
+            The reference uses a small one; 0 here because the quick preset was tuned without it.
         pixel_noise_std: std of Gaussian pixel noise, on the [0, 1] image scale.
         erasing_prob: probability that a random rectangle of a frame is replaced by noise.
         state_noise_std: std of Gaussian noise on the normalised state input (LeRobot's MIN_MAX maps the
@@ -25,6 +27,7 @@ class AugmentationConfig:
     brightness: float = 0.4
     contrast: tuple[float, float] = (0.6, 1.4)
     saturation: tuple[float, float] = (0.6, 1.4)
+    hue: float = 0.0
     pixel_noise_std: float = 0.02
     erasing_prob: float = 0.3
     state_noise_std: float = 0.2
@@ -34,14 +37,33 @@ def _uniform(n: int, low: float, high: float, like: Tensor) -> Tensor:
     return torch.empty(n, 1, 1, 1, device=like.device, dtype=like.dtype).uniform_(low, high)
 
 
+# RGB -> YIQ (NTSC): Y is the luma, (I, Q) the chroma plane a hue shift rotates.
+_RGB_TO_YIQ = torch.tensor([[0.299, 0.587, 0.114], [0.596, -0.274, -0.322], [0.211, -0.523, 0.312]])
+
+
+def shift_hue(images: Tensor, turns: Tensor) -> Tensor:
+    """Rotate the hue of frames (N, 3, H, W) by `turns` (N,) of a full circle, keeping their luma."""
+    to_yiq = _RGB_TO_YIQ.to(images)
+    angle = 2 * torch.pi * turns
+    cos, sin = angle.cos(), angle.sin()
+    rotation = torch.zeros(len(turns), 3, 3, device=images.device, dtype=images.dtype)
+    rotation[:, 0, 0] = 1.0
+    rotation[:, 1, 1], rotation[:, 1, 2] = cos, -sin
+    rotation[:, 2, 1], rotation[:, 2, 2] = sin, cos
+    transform = torch.linalg.inv(to_yiq) @ rotation @ to_yiq  # (N, 3, 3) in RGB
+    return torch.einsum("nij,njhw->nihw", transform, images)
+
+
 def augment_images(images: Tensor, cfg: AugmentationConfig) -> Tensor:
-    """Colour jitter, pixel noise and random erasing of a batch of frames (N, 3, H, W) in [0, 1]."""
+    """Colour jitter (brightness, contrast, saturation, hue), pixel noise and random erasing of a batch of frames (N, 3, H, W) in [0, 1]."""
     n, _, height, width = images.shape
     x = images * _uniform(n, 1 - cfg.brightness, 1 + cfg.brightness, images)
     mean = x.mean(dim=(1, 2, 3), keepdim=True)
     x = mean + (x - mean) * _uniform(n, *cfg.contrast, images)
     grey = x.mean(dim=1, keepdim=True)
     x = grey + (x - grey) * _uniform(n, *cfg.saturation, images)
+    if cfg.hue > 0:
+        x = shift_hue(x, torch.empty(n, device=x.device, dtype=x.dtype).uniform_(-cfg.hue, cfg.hue))
     x = x + torch.randn_like(x) * cfg.pixel_noise_std
     if cfg.erasing_prob > 0:
         # One rectangle per erased frame, 2-20 % of the area, filled with uniform noise.

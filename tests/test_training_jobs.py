@@ -14,12 +14,16 @@ CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 def test_progress_is_read_from_the_last_bar_update(tmp_path):
     log = tmp_path / "run.log"
     assert read_progress(log) is None
-    log.write_bytes(b"INFO starting\nTraining:   0%|  | 0/40 [00:00<?]\rTraining:  30%|## | 12/40 [00:05<00:11]")
+    log.write_bytes(
+        b"INFO starting\nTraining:   0%|  | 0/40 [00:00<?]\rTraining:  30%|## | 12/40 [00:05<00:11]"
+    )
     assert read_progress(log) == (12, 40)
 
 
 def test_a_missing_config_is_named_before_anything_runs(tmp_path):
-    job = TrainJob("sarnn", tmp_path / "data", tmp_path / "train" / "sarnn", tmp_path / "nope.json", "local/x")
+    job = TrainJob(
+        "sarnn", tmp_path / "data", tmp_path / "train" / "sarnn", tmp_path / "nope.json", "local/x"
+    )
     with pytest.raises(FileNotFoundError, match="nope.json"):
         run_training_jobs([job])
 
