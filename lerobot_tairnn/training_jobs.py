@@ -1,8 +1,9 @@
 """Training runs of `make demo` and `make study`: the stock lerobot-train, several at once.
 
-On the 2-core CPU this project targets, one lerobot-train with two threads is only about 1.5x faster than
-with one (small convolutions do not scale across cores), so two models trained side by side with one
-thread each finish the pair about 1.5x sooner than one after the other. `run_training_jobs` starts every
+On the 2-core CPU this project targets, one lerobot-train does not keep both cores busy (small convolutions
+scale poorly across threads, and video decoding waits on compute), so two models trained side by side with
+one thread each finish the pair sooner than one after the other: 18.5 against 26.3 min in `make demo`
+(benchmarks/bench_parallel_training.py measures the compute part alone). `run_training_jobs` starts every
 unfinished run, gives each an equal share of the cores, writes each run's output to `<train_dir>.log`
 and shows one progress bar per run, read from those logs.
 """
