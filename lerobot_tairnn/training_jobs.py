@@ -195,6 +195,7 @@ def run_training_jobs(jobs: Sequence[TrainJob], force: bool = False, parallel: i
         for bar in bars.values():
             bar.close()
     if failed:
+        failed.sort(key=lambda job: [j.model for j in jobs].index(job.model))  # the order they were given
         raise RuntimeError(
             "training failed for " + ", ".join(f"{job.model} (see {job.log_path})" for job in failed)
         )
