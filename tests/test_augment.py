@@ -24,9 +24,9 @@ def test_red_turns_towards_green_or_blue_under_a_third_of_a_turn():
     assert shifted[0, 0].mean() < 0.5 * red[0, 0].mean()
 
 
-def test_disabled_perturbations_leave_frames_unchanged():
-    images = torch.rand(3, 3, 16, 16)
-    off = AugmentationConfig(
+def only(**fields) -> AugmentationConfig:
+    """Every perturbation off except `fields`."""
+    off = dict(
         brightness=0.0,
         contrast=(1.0, 1.0),
         saturation=(1.0, 1.0),
@@ -34,15 +34,12 @@ def test_disabled_perturbations_leave_frames_unchanged():
         pixel_noise_std=0.0,
         erasing_prob=0.0,
     )
-    assert torch.allclose(augment_images(images, off), images, atol=1e-6)
-    hue_only = AugmentationConfig(
-        brightness=0.0,
-        contrast=(1.0, 1.0),
-        saturation=(1.0, 1.0),
-        hue=0.2,
-        pixel_noise_std=0.0,
-        erasing_prob=0.0,
-    )
-    out = augment_images(images, hue_only)
+    return AugmentationConfig(**{**off, **fields})
+
+
+def test_disabled_perturbations_leave_frames_unchanged():
+    images = torch.rand(3, 3, 16, 16)
+    assert torch.allclose(augment_images(images, only()), images, atol=1e-6)
+    out = augment_images(images, only(hue=0.2))
     assert out.shape == images.shape and 0.0 <= out.min() and out.max() <= 1.0
     assert not torch.allclose(out, images, atol=1e-3)
