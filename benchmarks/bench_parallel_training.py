@@ -11,7 +11,6 @@ Prints, for the same synthetic quick-preset batches (batch 8 x 48 steps, 64x64, 
 
 import argparse
 import multiprocessing as mp
-import os
 import sys
 import time
 from pathlib import Path
@@ -19,6 +18,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_training import make_policy, train_step, training_batch  # noqa: E402
+
+from lerobot_tairnn.training_jobs import cores as usable_cores  # noqa: E402
 
 
 def steps_per_second(name: str, threads: int, seconds: float, start_at: float | None = None) -> float:
@@ -50,7 +51,7 @@ def main() -> None:
     )
     parser.add_argument("--seconds", type=float, default=40.0, help="timed seconds per measurement")
     args = parser.parse_args()
-    cores = len(os.sched_getaffinity(0))
+    cores = usable_cores()
     models = ("sarnn", "tairnn")
     print(f"{cores} cores; quick preset shapes, batch 8 x 48 steps")
 

@@ -55,7 +55,8 @@ def shift_hue(images: Tensor, turns: Tensor) -> Tensor:
 
 
 def augment_images(images: Tensor, cfg: AugmentationConfig) -> Tensor:
-    """Colour jitter (brightness, contrast, saturation, hue), pixel noise and random erasing of a batch of frames (N, 3, H, W) in [0, 1]."""
+    """Colour jitter (brightness, contrast, saturation, hue), pixel noise and random erasing of a batch of
+    frames (N, 3, H, W) in [0, 1]."""
     n, _, height, width = images.shape
     x = images * _uniform(n, 1 - cfg.brightness, 1 + cfg.brightness, images)
     mean = x.mean(dim=(1, 2, 3), keepdim=True)

@@ -35,6 +35,7 @@ from lerobot_tairnn import trial_stats
 from lerobot_tairnn.training_jobs import (
     TrainJob,
     checkpoint_path,
+    child_env,
     console_script,
     run_training_jobs,
 )
@@ -58,11 +59,10 @@ log = logging.getLogger("lerobot_tairnn.demo")
 # ---------------------------------------------------------------------------------------------- helpers
 
 
-def run_command(cmd: Sequence[str], log_path: Path | None = None) -> None:
+def run_command(cmd: Sequence[str]) -> None:
     """Run a command with its output (progress bars included) on this terminal; raise on failure."""
     log.info("$ %s", " ".join(cmd))
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    result = subprocess.run(list(cmd), env=env, check=False)
+    result = subprocess.run(list(cmd), env=child_env(), check=False)
     if result.returncode != 0:
         raise RuntimeError(f"command failed with exit code {result.returncode}: {' '.join(cmd)}")
 

@@ -113,6 +113,11 @@ class TrainJob:
         ]
 
 
+def child_env(**extra: str) -> dict[str, str]:
+    """Environment of the commands these pipelines start: this one, MuJoCo on EGL unless set, plus `extra`."""
+    return {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), **extra}
+
+
 def cores() -> int:
     """CPU cores this process may use."""
     try:
@@ -133,8 +138,9 @@ def read_progress(log_path: Path) -> tuple[int, int] | None:
 
 
 def log_tail(log_path: Path, lines: int = 15) -> str:
+    """The last `lines` non-empty lines of a log (progress-bar redraws count as lines)."""
     text = Path(log_path).read_bytes().decode(errors="replace").replace("\r", "\n")
-    return "\n".join(line for line in text.splitlines() if line.strip())[-4000:].rsplit("\n", lines)[-1]
+    return "\n".join([line for line in text.splitlines() if line.strip()][-lines:])
 
 
 def run_training_jobs(jobs: Sequence[TrainJob], force: bool = False, parallel: int | None = None) -> dict:
@@ -150,12 +156,7 @@ def run_training_jobs(jobs: Sequence[TrainJob], force: bool = False, parallel: i
         return status
     parallel = max(1, min(parallel or cores(), len(pending)))
     threads = max(1, cores() // parallel)
-    env = {
-        **os.environ,
-        "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
-        "OMP_NUM_THREADS": str(threads),
-        "MKL_NUM_THREADS": str(threads),
-    }
+    env = child_env(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
     log.info("training %d run(s), %d at a time with %d thread(s) each", len(pending), parallel, threads)
     queue, running, failed = list(pending), [], []
     bars: dict[str, tqdm] = {}
@@ -195,8 +196,8 @@ def run_training_jobs(jobs: Sequence[TrainJob], force: bool = False, parallel: i
         for bar in bars.values():
             bar.close()
     if failed:
-        failed.sort(key=lambda job: [j.model for j in jobs].index(job.model))  # the order they were given
         raise RuntimeError(
-            "training failed for " + ", ".join(f"{job.model} (see {job.log_path})" for job in failed)
+            "training failed for "
+            + ", ".join(f"{job.model} (see {job.log_path})" for job in jobs if job in failed)
         )
     return status

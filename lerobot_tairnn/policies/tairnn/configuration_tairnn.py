@@ -23,7 +23,7 @@ class TAIRNNConfig(PredictiveRNNConfig):
             so the query layers see inputs of order one.
         query_init_logit_std: initial spread of the attention logits Q K^T / sqrt(C), set through the
             initialisation of the k query layers; about 1 is a near-uniform softmax over the tokens, which
-            learns slowly, 5 starts the maps peaked like SARNN's low-temperature spatial softmax.
+            learns slowly; the default 10 starts the maps peaked like SARNN's low-temperature spatial softmax.
     """
 
     token_dim: int = 32
