@@ -216,14 +216,16 @@ def test_sigkill_then_resume_completes_identically(recorded, tmp_path):
 
 def test_ctrl_c_keeps_saved_episodes(tmp_path):
     root = tmp_path / "interrupted"
-    proc = start_recorder(root, num_episodes=5)
+    # Far more episodes than the interrupt waits for: a fast machine must not finish before the signal.
+    requested = 40
+    proc = start_recorder(root, num_episodes=requested)
     wait_for_episodes(proc, root, 1)
     proc.send_signal(signal.SIGINT)
     output, _ = proc.communicate(timeout=60)
     assert proc.returncode == 130, output[-3000:]
     assert "Rerun with --resume=true" in output
     ds = LeRobotDataset(REPO_ID, root=root)
-    assert 1 <= ds.num_episodes < 5
+    assert 1 <= ds.num_episodes < requested
     assert repair_dataset(root) == []  # a graceful stop leaves nothing to repair
 
 
