@@ -306,6 +306,21 @@ def disturbance_table(tables_by_level: dict[tuple[str, str], dict]) -> str:
     return "\n".join(lines)
 
 
+def attention_table(tables: dict[str, dict]) -> str:
+    """Per model: how far each attention point follows the scene across trials, and how many never do."""
+    lines = [
+        "| Model | Spread of each point across trials (fraction of the image) | Static points |",
+        "|---|---|---|",
+    ]
+    for model in MODELS:
+        spread = tables.get(model, {}).get("attention")
+        if spread:
+            values = ", ".join(f"{v:.3f}" for v in spread["spread_across_trials"])
+            count = len(spread["spread_across_trials"])
+            lines.append(f"| {model.upper()} | {values} | {spread['static_points']} of {count} |")
+    return "\n".join(lines) if len(lines) > 2 else ""
+
+
 def stage_table(stages: dict[str, dict], ran: dict[str, str]) -> str:
     lines = ["| Stage | This invocation | Wall time when it ran [s] |", "|---|---|---|"]
     total = 0.0
@@ -379,6 +394,15 @@ def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) 
         "Steps to minimum count from the start pose (0 = it never got closer than where it began).",
         "",
         summary_sentence(tables),
+        "",
+        "## Where the attention points look",
+        "",
+        attention_table(tables),
+        "",
+        "Spread: SD over the trials of each point's position at the first step (the spheres lie centimetres "
+        f"apart). A point under {trial_stats.STATIC_POINT_SPREAD} is static: it sits on a fixed spot, often "
+        "an image border, whatever the scene. A model whose points are all static acts the same in every "
+        "area.",
         "",
         "## Figures (area II, first trial, the same initial state for both models)",
         "",

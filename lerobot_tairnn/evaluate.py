@@ -10,8 +10,9 @@ Example:
 
 Writes to `--output_dir`:
     table1.json   {"model", "checkpoint", "distractors", "areas": {"I": summary, ...}, "overall": summary,
-                   "trials": [trial, ...]}; summary = {"min_distance_mm": {"mean", "sd"},
-                   "steps_to_min": {"mean", "sd"}, "success_rate", "n"} (see `trial_stats`).
+                   "attention": spread, "trials": [trial, ...]}; summary = {"min_distance_mm": {"mean", "sd"},
+                   "steps_to_min": {"mean", "sd"}, "success_rate", "n"}; spread = how far each attention
+                   point follows the scene, and how many never do (`trial_stats.attention_spread`).
     table1.md     the same numbers in the paper's Table I layout.
     run_info.json the settings, wall time and speed of the run.
     frames/<area>.npz  (with --save_frames) the first trial of each area: camera frames, attention points
@@ -458,6 +459,7 @@ def build_table(model: str, checkpoint: str, distractors: str, trials: list[dict
         "distractors": distractors,
         "areas": per_area,
         "overall": overall,
+        "attention": trial_stats.attention_spread(trials),
         "trials": trials,
     }
 

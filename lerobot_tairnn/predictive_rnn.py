@@ -45,6 +45,9 @@ class PredictiveRNNConfig(PreTrainedConfig):
         normalization_mapping: images stay in [0, 1]; state and action are min-max scaled to [-1, 1].
         sequence_length: frames per training window (truncated back-propagation through time); windows end
             at the sampled frame and reach back to the episode start when it is nearer.
+        drop_n_last_frames: frames at the end of every episode that lerobot-train never samples as window
+            ends (LeRobot's own sampler option, as in its diffusion policy). A large value keeps training on
+            the windows that start at or near the episode start, where the evaluated approach happens.
         num_attention_points: k, the number of attention points (the paper fixes k = 6).
         encoder_channels: channels of the hidden conv layers of every encoder (reference: 16, 32).
         encoder_strides: stride of each encoder layer, 1 (3x3, no padding, the reference) or 2 (4x4,
@@ -61,6 +64,9 @@ class PredictiveRNNConfig(PreTrainedConfig):
             between the predicted points for t+1 and the points the generator extracts at t+1).
         attention_loss_warmup_steps: the attention weight ramps from 0 along an S-curve over these
             optimiser steps, as in the reference.
+        detach_attention_targets: stop the attention-point loss from moving the generator's own points
+            (they become fixed targets for the point head). The reference does not detach; detaching removes
+            the pull of that loss towards points that never move.
         augmentation: input augmentation during training (see AugmentationConfig).
         input_mixing_ratio: closed-loop input x = r * measured + (1 - r) * previously predicted state
             (1.0: sensors only; the reference often uses 0.8).
@@ -83,6 +89,7 @@ class PredictiveRNNConfig(PreTrainedConfig):
 
     # Input / output structure.
     sequence_length: int = 48
+    drop_n_last_frames: int = 0
 
     # Architecture.
     num_attention_points: int = 6
@@ -97,6 +104,7 @@ class PredictiveRNNConfig(PreTrainedConfig):
     state_loss_weight: float = 1.0
     attention_loss_weight: float = 0.1
     attention_loss_warmup_steps: int = 1000
+    detach_attention_targets: bool = False
 
     # Augmentation and closed loop.
     augmentation: AugmentationConfig = field(default_factory=AugmentationConfig)
@@ -113,6 +121,8 @@ class PredictiveRNNConfig(PreTrainedConfig):
         super().__post_init__()
         if self.sequence_length < 2:
             raise ValueError(f"sequence_length must be at least 2, got {self.sequence_length}")
+        if self.drop_n_last_frames < 0:
+            raise ValueError(f"drop_n_last_frames must be >= 0, got {self.drop_n_last_frames}")
         if self.num_attention_points < 1:
             raise ValueError(f"num_attention_points must be positive, got {self.num_attention_points}")
         if not 0.0 <= self.input_mixing_ratio <= 1.0:
@@ -303,8 +313,11 @@ class PredictiveRNN(nn.Module):
         input_valid, next_valid = input_valid[:, first:], next_valid[:, first:]
 
         state_loss = masked_mse(predicted_actions, actions[:, first:], action_valid[:, first:] & input_valid)
+        attention_targets = points[:, first + 1 :]
+        if cfg.detach_attention_targets:
+            attention_targets = attention_targets.detach()
         attention_loss = masked_mse(
-            predicted_points[:, :-1], points[:, first + 1 :], input_valid[:, :-1] & input_valid[:, 1:]
+            predicted_points[:, :-1], attention_targets, input_valid[:, :-1] & input_valid[:, 1:]
         )
         # Heatmaps of the predicted points weight the image features of frame t to rebuild frame t + 1.
         rebuilt = chunked(

@@ -107,6 +107,34 @@ def summarize_by_area(
     return per_area, summarize_trials(trials)
 
 
+# A point whose first-step position varies less than this (fraction of the image) across trials with
+# spheres centimetres apart is not following the scene: it sits on a fixed spot (often an image border).
+STATIC_POINT_SPREAD = 0.02
+
+
+def attention_spread(trials: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
+    """How much each attention point follows the scene, from the trials' attention points.
+
+    Returns {"spread_across_trials": [k values], "motion_in_trial": [k values], "static_points": n,
+    "static_threshold": STATIC_POINT_SPREAD}, None when no trial recorded points. Spread: SD over trials of
+    the point's position at the first step (mean of x and y, fraction of the image). Motion: SD over the
+    steps of one trial, averaged over trials. A run whose points are all static cannot see where the sphere
+    is, and acts the same in every area.
+    """
+    recorded = [np.asarray(t["attention_points"], dtype=float) for t in trials if t.get("attention_points")]
+    if not recorded:
+        return None
+    first = np.stack([points[0] for points in recorded])  # (trials, k, 2)
+    spread = first.std(axis=0).mean(axis=-1) if len(recorded) > 1 else np.zeros(first.shape[1])
+    motion = np.mean([points.std(axis=0).mean(axis=-1) for points in recorded], axis=0)
+    return {
+        "spread_across_trials": np.round(spread, 4).tolist(),
+        "motion_in_trial": np.round(motion, 4).tolist(),
+        "static_points": int((spread < STATIC_POINT_SPREAD).sum()),
+        "static_threshold": STATIC_POINT_SPREAD,
+    }
+
+
 def format_mean_sd(stat: Mapping[str, float], digits: int) -> str:
     """`"11.16 ± 1.23"`; an em dash for a missing value."""
     if stat is None or not np.isfinite(stat.get("mean", float("nan"))):
@@ -160,4 +188,12 @@ def table1_markdown(table: Mapping[str, Any], title: str | None = None) -> str:
         f"Note: values are mean ± sample SD over n={n_text} trials per area "
         f"({table['overall']['n']} overall).",
     ]
+    spread = table.get("attention")
+    if spread:
+        values = ", ".join(f"{v:.3f}" for v in spread["spread_across_trials"])
+        lines.append(
+            f"Attention points, spread across trials at the first step (fraction of the image): {values}; "
+            f"{spread['static_points']} of {len(spread['spread_across_trials'])} static "
+            f"(< {spread['static_threshold']})."
+        )
     return "\n".join(lines) + "\n"

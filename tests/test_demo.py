@@ -34,6 +34,7 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
     main(args)
     report = (out / "report.md").read_text()
     assert "Table I" in report and "SARNN" in report and "TAIRNN" in report
+    assert "Static points" in report  # the attention-spread table of both models
     for model in ("sarnn", "tairnn"):
         table = json.loads((out / model / "table1.json").read_text())
         assert table["model"] == model

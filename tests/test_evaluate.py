@@ -85,6 +85,25 @@ def test_summarize_by_area():
     assert overall["success_rate"] == 0.5
 
 
+def test_attention_spread_finds_the_points_that_never_move():
+    # Point 0 sits on the image border in every trial; point 1 starts where the (trial's) sphere is and
+    # moves by 0.1 between the two steps of each trial.
+    trials = [
+        {"attention_points": [[[0.0, 0.5], [x, 0.5]], [[0.0, 0.5], [x + 0.1, 0.5]]]} for x in (0.2, 0.4, 0.6)
+    ]
+    spread = trial_stats.attention_spread(trials)
+    assert spread["spread_across_trials"][0] == 0.0
+    assert spread["spread_across_trials"][1] == pytest.approx(np.std([0.2, 0.4, 0.6]) / 2, abs=1e-4)
+    assert spread["motion_in_trial"] == pytest.approx([0.0, 0.05 / 2], abs=1e-4)
+    assert spread["static_points"] == 1
+    assert trial_stats.attention_spread([{"attention_points": None}]) is None
+    table = {
+        **evaluate.build_table("sarnn", "ckpt", "paper", [_trial("I", 5.0, 3, True)]),
+        "attention": spread,
+    }
+    assert "1 of 2 static" in trial_stats.table1_markdown(table)
+
+
 def test_trial_seeds_are_model_independent_and_distinct():
     a = evaluate.trial_specs(3, seed=0)
     b = evaluate.trial_specs(3, seed=0)
@@ -114,7 +133,7 @@ def _synthetic_table():
 def test_table1_json_layout(tmp_path):
     evaluate.write_outputs(_synthetic_table(), tmp_path)
     table = json.loads((tmp_path / "table1.json").read_text())
-    assert list(table) == ["model", "checkpoint", "distractors", "areas", "overall", "trials"]
+    assert list(table) == ["model", "checkpoint", "distractors", "areas", "overall", "attention", "trials"]
     assert table["model"] == "tairnn" and table["distractors"] == "paper"
     assert list(table["areas"]) == list(AREAS)
     for summary in [*table["areas"].values(), table["overall"]]:
