@@ -45,9 +45,6 @@ class PredictiveRNNConfig(PreTrainedConfig):
         normalization_mapping: images stay in [0, 1]; state and action are min-max scaled to [-1, 1].
         sequence_length: frames per training window (truncated back-propagation through time); windows end
             at the sampled frame and reach back to the episode start when it is nearer.
-        drop_n_last_frames: frames at the end of every episode that lerobot-train never samples as window
-            ends (LeRobot's own sampler option, as in its diffusion policy). A large value keeps training on
-            the windows that start at or near the episode start, where the evaluated approach happens.
         num_attention_points: k, the number of attention points (the paper fixes k = 6).
         encoder_channels: channels of the hidden conv layers of every encoder (reference: 16, 32).
         encoder_strides: stride of each encoder layer, 1 (3x3, no padding, the reference) or 2 (4x4,
@@ -89,7 +86,6 @@ class PredictiveRNNConfig(PreTrainedConfig):
 
     # Input / output structure.
     sequence_length: int = 48
-    drop_n_last_frames: int = 0
 
     # Architecture.
     num_attention_points: int = 6
@@ -121,8 +117,6 @@ class PredictiveRNNConfig(PreTrainedConfig):
         super().__post_init__()
         if self.sequence_length < 2:
             raise ValueError(f"sequence_length must be at least 2, got {self.sequence_length}")
-        if self.drop_n_last_frames < 0:
-            raise ValueError(f"drop_n_last_frames must be >= 0, got {self.drop_n_last_frames}")
         if self.num_attention_points < 1:
             raise ValueError(f"num_attention_points must be positive, got {self.num_attention_points}")
         if not 0.0 <= self.input_mixing_ratio <= 1.0:

@@ -76,6 +76,39 @@ def test_every_parameter_gets_a_gradient(name):
 
 
 @pytest.mark.parametrize("name", MODELS)
+def test_detached_attention_targets_change_only_the_generators_gradient(name):
+    grads = {}
+    for detach in (False, True):
+        torch.manual_seed(0)
+        policy = make(
+            name,
+            sequence_length=8,
+            attention_loss_warmup_steps=0,
+            detach_attention_targets=detach,
+            augmentation=AugmentationConfig(enable=False),
+        )
+        policy.model.loss(*loss_inputs(policy))["attention_loss"].backward()
+        grads[detach] = {n: p.grad.clone() for n, p in policy.named_parameters() if p.grad is not None}
+    assert torch.allclose(grads[False]["model.point_head.weight"], grads[True]["model.point_head.weight"])
+    generator = [n for n in grads[False] if n.startswith("model.attention.")]
+    assert generator and any(not torch.allclose(grads[False][n], grads[True][n]) for n in generator)
+
+
+def loss_inputs(policy):
+    """`PredictiveRNN.loss` arguments for a training batch, attention weight 1."""
+    batch = training_batch(policy)
+    frame_valid = ~batch["observation.image_is_pad"]
+    return (
+        batch["observation.image"],
+        batch["observation.state"],
+        batch["action"],
+        frame_valid,
+        ~batch["action_is_pad"],
+        1.0,
+    )
+
+
+@pytest.mark.parametrize("name", MODELS)
 def test_padding_before_the_episode_start_is_a_zero_state(name):
     """A window padded at the front trains exactly like the same frames presented from a zero state."""
     policy = make(name, sequence_length=8, augmentation=AugmentationConfig(enable=False))
