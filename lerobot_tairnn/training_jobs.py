@@ -73,6 +73,40 @@ def training_complete(train_dir: Path, config_path: Path) -> bool:
     return step >= int(wanted)
 
 
+# Settings of a train config that TrainJob or lerobot-train itself sets (dataset location, output folder,
+# resumption).
+JOB_KEYS = ("dataset", "output_dir", "resume")
+
+
+def resolved_train_config(config_path: Path) -> dict:
+    """A train config json with LeRobot's and the policy's defaults filled in, as plain JSON values."""
+    import draccus
+    from lerobot.configs.train import TrainPipelineConfig
+
+    import lerobot_tairnn  # noqa: F401  (registers the policy types the config names)
+
+    return draccus.encode(draccus.parse(TrainPipelineConfig, config_path=str(config_path), args=[]))
+
+
+def config_differences(wanted: dict, saved: dict, prefix: str = "") -> list[str]:
+    """`key: saved -> wanted` for every setting the run's saved train_config.json holds with another value.
+
+    Settings left unset in `wanted` (filled in at training time, such as the features) and settings the run
+    does not know (it was trained by an older version) are not compared.
+    """
+    differences = []
+    for key, value in wanted.items():
+        name = f"{prefix}{key}"
+        if (not prefix and key in JOB_KEYS) or value is None or key not in saved:
+            continue
+        old = saved[key]
+        if isinstance(value, dict) and isinstance(old, dict):
+            differences += config_differences(value, old, f"{name}.")
+        elif old != value:
+            differences.append(f"{name}: {json.dumps(old)} -> {json.dumps(value)}")
+    return differences
+
+
 @dataclass
 class TrainJob:
     """One lerobot-train run: `model` trained on the dataset at `data_root` into `train_dir`."""
@@ -94,6 +128,16 @@ class TrainJob:
             raise FileNotFoundError(f"train config {self.config_path} not found")
         if force and train_dir.exists():
             shutil.rmtree(train_dir)
+        if last_checkpoint_step(train_dir) is not None:
+            saved = json.loads((checkpoint_path(train_dir) / "train_config.json").read_text())
+            differences = config_differences(resolved_train_config(self.config_path), saved)
+            if differences:
+                raise ValueError(
+                    f"{train_dir} was trained with other settings than {self.config_path} now holds ("
+                    + "; ".join(differences)
+                    + f"). Delete {train_dir} to train {self.model} again with the new settings (or pass "
+                    "--force, which redoes every stage), or restore the config to reuse the run."
+                )
         if training_complete(train_dir, self.config_path):
             log.info("%s already trained at %s: reused", self.model, checkpoint_path(train_dir))
             return None
@@ -165,7 +209,8 @@ def run_training_jobs(jobs: Sequence[TrainJob], force: bool = False, parallel: i
             while queue and len(running) < parallel:
                 job, cmd = queue.pop(0)
                 log.info("$ %s  > %s", " ".join(cmd), job.log_path)
-                with open(job.log_path, "ab") as out:
+                resume = "--resume=true" in cmd  # a resumed run continues its log; a new run starts one
+                with open(job.log_path, "ab" if resume else "wb") as out:
                     process = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
                 running.append((job, process))
                 bars[job.model] = tqdm(desc=f"train {job.model}", unit="step", position=len(bars), leave=True)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from lerobot_tairnn.training_jobs import TrainJob, read_progress, run_training_jobs
+from lerobot_tairnn.training_jobs import TrainJob, read_progress, resolved_train_config, run_training_jobs
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
@@ -37,7 +37,37 @@ def test_a_failed_run_raises_naming_its_log_and_the_other_run_finishes(tmp_path)
         TrainJob(name, tmp_path / f"no_dataset_{name}", tmp_path / "train" / name, config_path, "local/none")
         for name in ("a", "b")
     ]
+    jobs[0].log_path.parent.mkdir(parents=True)
+    jobs[0].log_path.write_bytes(b"an earlier run: 1500/1500 [")
     with pytest.raises(RuntimeError, match=r"training failed for a \(see .*a\.log\), b"):
         run_training_jobs(jobs)
     for job in jobs:
         assert job.log_path.stat().st_size > 0  # each run's output was kept for the user
+    assert b"an earlier run" not in jobs[0].log_path.read_bytes()  # a new run starts a new log
+
+
+def fake_finished_run(train_dir: Path, train_config: dict) -> None:
+    """The checkpoint layout lerobot-train leaves after its last step (weights omitted)."""
+    model = train_dir / "checkpoints" / f"{train_config['steps']:06d}" / "pretrained_model"
+    model.mkdir(parents=True)
+    (model / "config.json").write_text(json.dumps(train_config["policy"]))
+    (model / "train_config.json").write_text(json.dumps(train_config))
+    (train_dir / "checkpoints" / "last").symlink_to(model.parent.name)
+
+
+def test_a_finished_run_is_reused_only_while_its_config_is_unchanged(tmp_path):
+    config_path = CONFIGS / "train_tairnn_quick.json"
+    saved = resolved_train_config(config_path)
+    job = TrainJob("tairnn", tmp_path / "data", tmp_path / "train" / "tairnn", config_path, "local/x")
+    fake_finished_run(job.train_dir, saved)
+    assert run_training_jobs([job]) == {"tairnn": "reused"}
+
+    saved["policy"]["optimizer_lr"] = 0.5
+    saved["policy"]["augmentation"]["state_noise_std"] = 0.0
+    job.train_dir = tmp_path / "train" / "tairnn_other"
+    fake_finished_run(job.train_dir, saved)
+    with pytest.raises(
+        ValueError, match=r"state_noise_std: 0.0 -> 0.2; policy.optimizer_lr: 0.5 -> 0.002\). Delete"
+    ):
+        run_training_jobs([job])
+    assert (job.train_dir / "checkpoints" / "last" / "pretrained_model" / "config.json").is_file()
