@@ -315,9 +315,10 @@ def attention_table(tables: dict[str, dict]) -> str:
     for model in MODELS:
         spread = tables.get(model, {}).get("attention")
         if spread:
-            values = ", ".join(f"{v:.3f}" for v in spread["spread_across_trials"])
             count = len(spread["spread_across_trials"])
-            lines.append(f"| {model.upper()} | {values} | {spread['static_points']} of {count} |")
+            lines.append(
+                f"| {model.upper()} | {trial_stats.format_spread(spread)} | {spread['static_points']} of {count} |"
+            )
     return "\n".join(lines) if len(lines) > 2 else ""
 
 

@@ -107,6 +107,15 @@ def config_differences(wanted: dict, saved: dict, prefix: str = "") -> list[str]
     return differences
 
 
+def changed_settings(train_dir: Path, config_path: Path) -> list[str]:
+    """What `config_path` now sets differently from what the run at `train_dir` was trained with (empty
+    when it has no checkpoint yet)."""
+    if last_checkpoint_step(train_dir) is None:
+        return []
+    saved = json.loads((checkpoint_path(train_dir) / "train_config.json").read_text())
+    return config_differences(resolved_train_config(config_path), saved)
+
+
 @dataclass
 class TrainJob:
     """One lerobot-train run: `model` trained on the dataset at `data_root` into `train_dir`."""
@@ -128,16 +137,14 @@ class TrainJob:
             raise FileNotFoundError(f"train config {self.config_path} not found")
         if force and train_dir.exists():
             shutil.rmtree(train_dir)
-        if last_checkpoint_step(train_dir) is not None:
-            saved = json.loads((checkpoint_path(train_dir) / "train_config.json").read_text())
-            differences = config_differences(resolved_train_config(self.config_path), saved)
-            if differences:
-                raise ValueError(
-                    f"{train_dir} was trained with other settings than {self.config_path} now holds ("
-                    + "; ".join(differences)
-                    + f"). Delete {train_dir} to train {self.model} again with the new settings (or pass "
-                    "--force, which redoes every stage), or restore the config to reuse the run."
-                )
+        differences = changed_settings(train_dir, self.config_path)
+        if differences:
+            raise ValueError(
+                f"{train_dir} was trained with other settings than {self.config_path} now holds ("
+                + "; ".join(differences)
+                + f"). Delete {train_dir} to train {self.model} again with the new settings (or pass "
+                "--force, which redoes every stage), or restore the config to reuse the run."
+            )
         if training_complete(train_dir, self.config_path):
             log.info("%s already trained at %s: reused", self.model, checkpoint_path(train_dir))
             return None

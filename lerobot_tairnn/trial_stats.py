@@ -135,6 +135,11 @@ def attention_spread(trials: Sequence[Mapping[str, Any]]) -> dict[str, Any] | No
     }
 
 
+def format_spread(spread: Mapping[str, Any]) -> str:
+    """`"0.105, 0.147, ..."`: the attention points' spread across trials, as `attention_spread` gives it."""
+    return ", ".join(f"{v:.3f}" for v in spread["spread_across_trials"])
+
+
 def format_mean_sd(stat: Mapping[str, float], digits: int) -> str:
     """`"11.16 ± 1.23"`; an em dash for a missing value."""
     if stat is None or not np.isfinite(stat.get("mean", float("nan"))):
@@ -190,9 +195,9 @@ def table1_markdown(table: Mapping[str, Any], title: str | None = None) -> str:
     ]
     spread = table.get("attention")
     if spread:
-        values = ", ".join(f"{v:.3f}" for v in spread["spread_across_trials"])
         lines.append(
-            f"Attention points, spread across trials at the first step (fraction of the image): {values}; "
+            "Attention points, spread across trials at the first step (fraction of the image): "
+            f"{format_spread(spread)}; "
             f"{spread['static_points']} of {len(spread['spread_across_trials'])} static "
             f"(< {spread['static_threshold']})."
         )
