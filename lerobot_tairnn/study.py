@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_tairnn import demo, trial_stats
-from lerobot_tairnn.training_jobs import TrainJob, checkpoint_path, training_complete
+from lerobot_tairnn.training_jobs import TrainJob, changed_settings, checkpoint_path, training_complete
 from lerobot_tairnn.trial_stats import AREAS
 
 SUCCESS_TARGET = 0.8  # the study's goal: TAIRNN succeeds in >= 80 % of the trials of every area
@@ -39,7 +39,8 @@ def run_name(model: str, demos: int, distractors: str) -> str:
 
 
 def demo_run_reusable(demo_dir: Path, demos: int, seed: int, config_dir: Path | None) -> bool:
-    """Whether `make demo` already recorded `demos` episodes with this seed and trained both models."""
+    """Whether `make demo` already recorded `demos` episodes with this seed and trained both models with the
+    settings the configs hold now."""
     data = Path(demo_dir) / "data"
     if demo.dataset_episodes(data) != demos:
         return False
@@ -48,10 +49,15 @@ def demo_run_reusable(demo_dir: Path, demos: int, seed: int, config_dir: Path | 
         recorded_seed = json.loads(camera_info.read_text()).get("recording", {}).get("seed")
         if recorded_seed is not None and int(recorded_seed) != seed:
             return False
-    return all(
-        training_complete(Path(demo_dir) / "train" / m, demo.train_config_path(m, config_dir))
-        for m in demo.MODELS
-    )
+    for m in demo.MODELS:
+        train_dir, config_path = Path(demo_dir) / "train" / m, demo.train_config_path(m, config_dir)
+        if not training_complete(train_dir, config_path):
+            return False
+        differences = changed_settings(train_dir, config_path)
+        if differences:
+            log.info("not reusing %s, trained with other settings (%s)", train_dir, "; ".join(differences))
+            return False
+    return True
 
 
 def per_area_success_check(table: dict[str, Any], target: float = SUCCESS_TARGET) -> tuple[bool, str]:

@@ -2,6 +2,7 @@
 test_demo.py)."""
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -71,3 +72,18 @@ def test_a_finished_run_is_reused_only_while_its_config_is_unchanged(tmp_path):
     ):
         run_training_jobs([job])
     assert (job.train_dir / "checkpoints" / "last" / "pretrained_model" / "config.json").is_file()
+
+
+def test_the_study_reuses_the_demo_runs_only_while_their_settings_match(tmp_path, monkeypatch):
+    from lerobot_tairnn import demo, study
+
+    monkeypatch.setattr(demo, "dataset_episodes", lambda root: 15)
+    for model in demo.MODELS:
+        fake_finished_run(tmp_path / "train" / model, resolved_train_config(demo.train_config_path(model)))
+    assert study.demo_run_reusable(tmp_path, 15, seed=0, config_dir=None)
+
+    stale = resolved_train_config(demo.train_config_path("sarnn"))
+    stale["policy"]["augmentation"]["state_noise_std"] = 0.05
+    shutil.rmtree(tmp_path / "train" / "sarnn")
+    fake_finished_run(tmp_path / "train" / "sarnn", stale)
+    assert not study.demo_run_reusable(tmp_path, 15, seed=0, config_dir=None)
