@@ -15,8 +15,11 @@ $(STAMP): pyproject.toml
 		if [ -z "$(PYTHON312)" ]; then echo "Python 3.12 is required (lerobot 0.6.1 needs it): install python3.12 or set PYTHON312=/path/to/python3.12"; exit 1; fi; \
 		echo "Creating $(VENV) with $(PYTHON312)"; $(PYTHON312) -m venv $(VENV); fi
 	@bash scripts/check_system_libs.sh
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	@bash scripts/check_disk_space.sh $(VENV) 8
+	@# No pip cache: PyPI's torch for x86_64 is the CUDA build (~3.5 GB of wheels), and a cached copy of it
+	@# beside the installed one doubled the disk this step needs.
+	PIP_NO_CACHE_DIR=1 $(PY) -m pip install --quiet --upgrade pip
+	PIP_NO_CACHE_DIR=1 $(PY) -m pip install --quiet -e '.[dev]'
 	@# torchcodec (pulled in by lerobot) needs system FFmpeg libraries this image lacks; without it LeRobot
 	@# decodes video with PyAV after one warning, instead of a long traceback on every dataset load.
 	$(PY) -m pip uninstall --quiet --yes torchcodec

@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# Warn before a long install that is likely to stop with "No space left on device" half-way.
+# Usage: check_disk_space.sh DIR GIGABYTES
+set -u
+dir=$1
+need_gb=$2
+free_kb=$(df -Pk "$dir" 2>/dev/null | awk 'NR == 2 {print $4}')
+[ -n "$free_kb" ] || exit 0
+free_gb=$((free_kb / 1024 / 1024))
+if [ "$free_gb" -lt "$need_gb" ]; then
+	echo "warning: $free_gb GB free at $(cd "$dir" && pwd); installing torch (PyPI's CUDA build), lerobot and mujoco" >&2
+	echo "         needs about $need_gb GB. Free some space (old clones, their .venv folders) if pip stops with" >&2
+	echo "         'No space left on device'; 'make setup' picks up where it stopped." >&2
+fi
