@@ -21,6 +21,9 @@ class AugmentationConfig:
         erasing_prob: probability that a random rectangle of a frame is replaced by noise.
         state_noise_std: std of Gaussian noise on the normalised state input (LeRobot's MIN_MAX maps the
             data range to [-1, 1], so the reference's 0.1 on a [0, 1] range is 0.2 here).
+        state_noise_in_attention: the attention generator sees the noisy state too. Only TAIRNN's attention
+            reads the state (its queries come from the end-effector position); False gives it the measured
+            state, as at evaluation, and keeps the noise on the LSTM's state input.
     """
 
     enable: bool = True
@@ -31,6 +34,7 @@ class AugmentationConfig:
     pixel_noise_std: float = 0.02
     erasing_prob: float = 0.3
     state_noise_std: float = 0.2
+    state_noise_in_attention: bool = True
 
 
 def _uniform(n: int, low: float, high: float, like: Tensor) -> Tensor:

@@ -197,6 +197,7 @@ class StateQueriedCrossAttention(nn.Module):
         position_center_camera: Tensor,
         position_scale_m: float,
         query_init_logit_std: float = 1.0,
+        query_position_init_logit_std: float | None = None,
     ):
         super().__init__()
         self.token_encoder = token_encoder
@@ -212,9 +213,12 @@ class StateQueriedCrossAttention(nn.Module):
         # Q K^T / sqrt(C) of std about g. A flat softmax over N tokens learns slowly, so the bias (the part of
         # each query that looks for the same content wherever the tool is) starts at the requested spread and
         # the k maps begin peaked, as SARNN's low-temperature softmax does; the position-dependent weights
-        # start at the usual Xavier scale.
+        # start at the usual Xavier scale unless a spread is asked for (the logit std for a unit offset).
         self.query_weight = nn.Parameter(torch.empty(num_points, token_dim, 3))
-        nn.init.xavier_uniform_(self.query_weight)
+        if query_position_init_logit_std is None:
+            nn.init.xavier_uniform_(self.query_weight)
+        else:
+            nn.init.normal_(self.query_weight, std=query_position_init_logit_std)
         self.query_bias = nn.Parameter(torch.randn(num_points, token_dim) * query_init_logit_std)
         self.map_shape = tuple(map_shape)
         self.scale = 1.0 / math.sqrt(token_dim)

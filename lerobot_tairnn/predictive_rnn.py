@@ -276,18 +276,20 @@ class PredictiveRNN(nn.Module):
         next_valid = input_valid & frame_valid[:, 1:]
         input_frames = images[:, :steps][input_valid]
         target_frames = images[:, 1:][next_valid]
-        input_states = states[:, :steps]
+        input_states = attention_states = states[:, :steps]
         next_valid_of_inputs = next_valid[input_valid]  # which encoded frames have a next frame to predict
         if cfg.augmentation.enable:
             input_frames = augment_images(input_frames, cfg.augmentation)
             input_states = input_states + torch.randn_like(input_states) * cfg.augmentation.state_noise_std
+            if cfg.augmentation.state_noise_in_attention:
+                attention_states = input_states
 
         # The encoders do not depend on the recurrence: run them once over every real frame of the batch.
         points_valid = chunked(
             lambda frames, frame_states: self.attend(frames, frame_states)[0],
             cfg.encoder_chunk_frames,
             input_frames,
-            input_states[input_valid],
+            attention_states[input_valid],
         )
         points = points_valid.new_zeros(batch, steps, *points_valid.shape[1:])
         points[input_valid] = points_valid

@@ -11,6 +11,7 @@ from lerobot_tairnn.layers import (
     HeatmapGenerator,
     ImageDecoder,
     SpatialSoftArgmax,
+    StateQueriedCrossAttention,
     decoder_output_size,
     encoder_output_size,
     expected_coordinates,
@@ -83,3 +84,41 @@ def test_encoder_and_decoder_sizes_mirror(strides):
 
 def test_reference_geometry_is_58x58():
     assert encoder_output_size(64, (1, 1, 1)) == 58
+
+
+def _cross_attention(position_std):
+    torch.manual_seed(0)
+    return StateQueriedCrossAttention(
+        ConvEncoder((8,), 16, (2, 1)),
+        token_dim=16,
+        map_shape=(encoder_output_size(32, (2, 1)),) * 2,
+        num_points=4,
+        camera_transform=CameraFrameTransform([0.0, 0.0, 0.5, 0.0, 1.0, 0.0, 0.0]),
+        position_center_camera=torch.zeros(3),
+        position_scale_m=0.05,
+        query_init_logit_std=10.0,
+        query_position_init_logit_std=position_std,
+    )
+
+
+@pytest.mark.parametrize("position_std", [2.0, 5.0])
+def test_query_position_init_sets_the_spread_of_the_position_dependent_logits(position_std):
+    attention = _cross_attention(position_std)
+    keys = attention.keys(torch.rand(64, 3, 32, 32))
+    # A camera-frame offset of one position_scale_m (the camera looks down, so base x is camera x).
+    moved = torch.tensor([[0.05, 0.0, 0.5]]).expand(64, 3)
+    centre = torch.tensor([[0.0, 0.0, 0.5]]).expand(64, 3)
+    shift = (attention.queries(moved) - attention.queries(centre)) @ keys.transpose(1, 2) * attention.scale
+    assert shift.std().item() == pytest.approx(position_std, rel=0.2)
+
+
+def test_default_query_init_leaves_the_maps_nearly_blind_to_the_position():
+    # Why the option exists: at Xavier scale the position part of the logits is tiny beside the bias part.
+    image = torch.rand(1, 3, 32, 32)
+    centre, moved = torch.tensor([[0.0, 0.0, 0.5]]), torch.tensor([[0.05, 0.0, 0.5]])
+
+    def point_shift(attention):
+        return (attention(image, moved)[0] - attention(image, centre)[0]).abs().max().item()
+
+    assert point_shift(_cross_attention(None)) < 0.05
+    assert point_shift(_cross_attention(5.0)) > 0.05

@@ -94,6 +94,37 @@ def test_detached_attention_targets_change_only_the_generators_gradient(name):
     assert generator and any(not torch.allclose(grads[False][n], grads[True][n]) for n in generator)
 
 
+@pytest.mark.parametrize("in_attention", [True, False])
+def test_state_noise_reaches_the_attention_only_when_asked(in_attention):
+    policy = make(
+        "tairnn",
+        sequence_length=8,
+        augmentation=AugmentationConfig(state_noise_std=0.5, state_noise_in_attention=in_attention),
+    )
+    seen = {}
+    attend = policy.model.attend
+
+    def recording_attend(frames, states):
+        seen.setdefault("attention", []).append(states.clone())
+        return attend(frames, states)
+
+    step = policy.model.step
+
+    def recording_step(points, states, hidden):
+        seen.setdefault("lstm", []).append(states.clone())
+        return step(points, states, hidden)
+
+    policy.model.attend, policy.model.step = recording_attend, recording_step
+    inputs = loss_inputs(policy)
+    policy.model.loss(*inputs)
+    states = inputs[1][:, :-1]
+    measured = states[inputs[3][:, :-1]]
+    attention_states = torch.cat(seen["attention"])
+    assert torch.equal(attention_states, measured) is not in_attention
+    # The LSTM's state input is noisy either way.
+    assert not torch.allclose(torch.stack(seen["lstm"], dim=1), states[:, -len(seen["lstm"]) :])
+
+
 def loss_inputs(policy):
     """`PredictiveRNN.loss` arguments for a training batch, attention weight 1."""
     batch = training_batch(policy)

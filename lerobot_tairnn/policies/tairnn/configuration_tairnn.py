@@ -24,12 +24,17 @@ class TAIRNNConfig(PredictiveRNNConfig):
         query_init_logit_std: initial spread of the attention logits Q K^T / sqrt(C), set through the
             initialisation of the k query layers; about 1 is a near-uniform softmax over the tokens, which
             learns slowly; the default 10 starts the maps peaked like SARNN's low-temperature spatial softmax.
+        query_position_init_logit_std: initial spread of the part of those logits that depends on the
+            end-effector position, for a scaled camera-frame offset of length 1 (the std of the query
+            weights). None keeps PyTorch's Xavier scale, about 100 times smaller than the bias part: the
+            queries then start, and in our runs stay, blind to where the tool is.
     """
 
     token_dim: int = 32
     camera_pose: list[float] | None = None
     position_scale_m: float = 0.05
     query_init_logit_std: float = 10.0
+    query_position_init_logit_std: float | None = None
 
     def __post_init__(self):
         super().__post_init__()

@@ -49,4 +49,5 @@ class TAIRNNPolicy(PredictiveRNNPolicy):
             center,
             config.position_scale_m,
             config.query_init_logit_std,
+            config.query_position_init_logit_std,
         )
