@@ -233,6 +233,15 @@ class StateQueriedCrossAttention(nn.Module):
         ) / self.position_scale_m
         return torch.einsum("kcd,bd->bkc", self.query_weight, position) + self.query_bias  # (B, k, C)
 
+    def logit_spread(self, image: Tensor, position_base: Tensor) -> tuple[Tensor, Tensor]:
+        """How much each map depends on where the tool is: the SD over the tokens of the logits' part that
+        comes from the end-effector position and of the part that comes from the query bias, (k,) each,
+        averaged over the frames. A position part far below the bias part means the queries are blind to it."""
+        keys = self.keys(image).transpose(1, 2)
+        bias_part = self.query_bias @ keys * self.scale
+        position_part = (self.queries(position_base) - self.query_bias) @ keys * self.scale
+        return position_part.std(-1).mean(0), bias_part.std(-1).mean(0)
+
     def forward(self, image: Tensor, position_base: Tensor) -> tuple[Tensor, Tensor]:
         scores = self.queries(position_base) @ self.keys(image).transpose(1, 2) * self.scale
         maps = torch.softmax(scores, dim=-1).unflatten(-1, self.map_shape)

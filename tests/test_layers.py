@@ -122,3 +122,13 @@ def test_default_query_init_leaves_the_maps_nearly_blind_to_the_position():
 
     assert point_shift(_cross_attention(None)) < 0.05
     assert point_shift(_cross_attention(5.0)) > 0.05
+
+
+def test_logit_spread_separates_the_position_part_from_the_bias_part():
+    image, positions = torch.rand(8, 3, 32, 32), torch.rand(8, 3) * 0.05 + torch.tensor([0.0, 0.0, 0.5])
+    blind_position, blind_bias = _cross_attention(None).logit_spread(image, positions)
+    sighted_position, sighted_bias = _cross_attention(5.0).logit_spread(image, positions)
+    assert blind_position.shape == blind_bias.shape == (4,)
+    assert (blind_position < 0.1 * blind_bias).all()
+    assert torch.allclose(blind_bias, sighted_bias)  # same seed, same bias and keys
+    assert (sighted_position > 5 * blind_position).all()
