@@ -22,6 +22,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 
 from lerobot_tairnn.trial_stats import AREAS, SUCCESS_RADIUS_MM  # noqa: E402
@@ -332,8 +333,12 @@ def plot_data_efficiency(
         )
     ax_s.axhline(80, color="gray", ls="--", lw=1, label="target 80 %")
     ax_d.axhspan(0, SUCCESS_RADIUS_MM, color="lightskyblue", alpha=0.4)
+    counts = sorted({r["demos"] for r in rows if r["distractors"] == distractors})
     for ax, label in ((ax_s, "success rate [%]"), (ax_d, "min distance [mm]")):
         ax.set_xscale("log")
+        # Label the counts that were run; the log axis' default minor labels (2x10^1 ...) overlap.
+        ax.set_xticks(counts, [str(c) for c in counts])
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("demonstrations")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
