@@ -16,7 +16,9 @@ from lerobot_tairnn.evaluate import load_policy
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--policy.path", dest="policy_path", required=True)
     parser.add_argument("--dataset.root", dest="dataset_root", required=True)
     parser.add_argument("--dataset.repo_id", dest="repo_id", default="local/forceps15")
@@ -25,7 +27,9 @@ def main() -> None:
 
     policy, preprocessor, _, cfg = load_policy(args.policy_path)
     if cfg.type != "tairnn":
-        raise SystemExit(f"{args.policy_path} is a {cfg.type} checkpoint; only TAIRNN's queries read the state.")
+        raise SystemExit(
+            f"{args.policy_path} is a {cfg.type} checkpoint; only TAIRNN's queries read the state."
+        )
     dataset = LeRobotDataset(args.repo_id, root=args.dataset_root)
     indices = torch.linspace(0, len(dataset) - 1, min(args.frames, len(dataset))).long().tolist()
     frames = [dataset[i] for i in indices]

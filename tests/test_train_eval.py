@@ -105,3 +105,27 @@ def test_from_pretrained_matches_a_fresh_load(trained):
     actions = [post(p.select_action(pre(dict(obs)))) for p in policies]
     assert torch.equal(actions[0], actions[1])
     assert actions[0].shape == (1, 7)
+
+
+def test_query_spread_script_reads_a_tairnn_checkpoint(trained, small_dataset):
+    name, out, _ = trained
+    _, root = small_dataset
+    script = Path(__file__).parents[1] / "scripts" / "tairnn_query_spread.py"
+    checkpoint = out / "checkpoints" / "last" / "pretrained_model"
+    cmd = [
+        sys.executable,
+        str(script),
+        f"--policy.path={checkpoint}",
+        f"--dataset.root={root}",
+        "--frames=20",
+    ]
+    proc = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=300)
+    if name == "sarnn":
+        assert proc.returncode != 0 and "only TAIRNN's queries read the state" in proc.stderr
+        return
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = [line.split(":")[1].split() for line in proc.stdout.splitlines() if "from the" in line]
+    position_part, bias_part = ([float(v) for v in row] for row in rows)
+    assert len(position_part) == len(bias_part) == 6
+    # Four training steps leave the default initialisation's imbalance in place.
+    assert max(position_part) < min(bias_part)
