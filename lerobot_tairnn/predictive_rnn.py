@@ -248,9 +248,13 @@ class PredictiveRNN(nn.Module):
         for block in (self.image_encoder, self.core, self.action_head, self.point_head, self.decoder):
             xavier_init(block)
 
+    def end_effector_position(self, state: Tensor) -> Tensor:
+        """The tool-tip position in the robot base frame (m), the first 3 values of a normalised state."""
+        return self.state_scaler.to_raw(state)[..., :3]
+
     def attend(self, image: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
         """Attention points (N, k, 2) and maps (N, k, Hm, Wm) for frames and their normalised states."""
-        return self.attention(image, self.state_scaler.to_raw(state)[..., :3])
+        return self.attention(image, self.end_effector_position(state))
 
     def step(
         self, points: Tensor, state: Tensor, hidden: tuple[Tensor, Tensor] | None

@@ -37,7 +37,7 @@ def main() -> None:
         {key: torch.stack([f[key] for f in frames]) for key in (cfg.image_key, "observation.state")}
     )
     with torch.no_grad():
-        position = policy.model.state_scaler.to_raw(batch["observation.state"])[:, :3]
+        position = policy.model.end_effector_position(batch["observation.state"])
         position_part, bias_part = policy.model.attention.logit_spread(batch[cfg.image_key], position)
     print(f"{len(frames)} frames of {args.dataset_root}; logit SD over the tokens, per attention point:")
     print("  from the end-effector position:", " ".join(f"{v:6.2f}" for v in position_part.tolist()))
