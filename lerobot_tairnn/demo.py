@@ -309,15 +309,19 @@ def disturbance_table(tables_by_level: dict[tuple[str, str], dict]) -> str:
 def attention_table(tables: dict[str, dict]) -> str:
     """Per model: how far each attention point follows the scene across trials, and how many never do."""
     lines = [
-        "| Model | Spread of each point across trials (fraction of the image) | Static points |",
-        "|---|---|---|",
+        "| Model | Spread of each point across trials (fraction of the image) | Static points "
+        "| Points following the sphere / the tool tip (R² >= 0.5) |",
+        "|---|---|---|---|",
     ]
     for model in MODELS:
         spread = tables.get(model, {}).get("attention")
         if spread:
             count = len(spread["spread_across_trials"])
+            follows = tables[model].get("attention_follows")
+            followed = f"{follows['sphere_points']} / {follows['tool_points']}" if follows else "—"
             lines.append(
-                f"| {model.upper()} | {trial_stats.format_spread(spread)} | {spread['static_points']} of {count} |"
+                f"| {model.upper()} | {trial_stats.format_spread(spread)} | {spread['static_points']} of {count} "
+                f"| {followed} |"
             )
     return "\n".join(lines) if len(lines) > 2 else ""
 

@@ -298,6 +298,14 @@ def _attention(policy: Any) -> tuple[np.ndarray | None, np.ndarray | None]:
     return points, maps
 
 
+def image_fraction(env: Any, points_base: np.ndarray) -> np.ndarray:
+    """Image positions (n, 2) of base-frame points as (x, y) fractions of the frame's width and height,
+    the convention of the attention points."""
+    u, v, _ = env.unwrapped.project_to_image(points_base)
+    height, width = env.unwrapped.obs_height, env.unwrapped.obs_width
+    return np.stack((u / width, v / height), axis=-1)
+
+
 def _initial_distance_mm(env: Any, obs: dict, info: dict) -> float:
     if "distance_mm" in info:
         return float(info["distance_mm"])
@@ -398,6 +406,8 @@ def run_batch(
 
     trials, saved = [], {}
     for i, spec in enumerate(specs):
+        sphere_xy = image_fraction(envs[i], initial[i]["sphere_m"][None])[0]
+        tip_xy = image_fraction(envs[i], tip[i])
         curve = np.concatenate([[initial[i]["distance_mm"]], distance[i]])
         metrics = trial_stats.trial_metrics(curve)
         if env_min[i] is not None and abs(float(env_min[i]) - metrics["min_distance_mm"]) > 1e-3:
@@ -429,6 +439,8 @@ def run_batch(
                 "tool_tip_m": np.round(tip[i], 6).tolist(),
                 "distance_mm": np.round(distance[i], 4).tolist(),
                 "tool_in_view": in_view[i].tolist(),
+                "sphere_image_xy": np.round(sphere_xy, 5).tolist(),
+                "tool_tip_image_xy": np.round(tip_xy, 5).tolist(),
                 "attention_points": None if points_i is None else np.round(points_i, 5).tolist(),
             }
         )
@@ -460,6 +472,7 @@ def build_table(model: str, checkpoint: str, distractors: str, trials: list[dict
         "areas": per_area,
         "overall": overall,
         "attention": trial_stats.attention_spread(trials),
+        "attention_follows": trial_stats.attention_follows(trials),
         "trials": trials,
     }
 

@@ -61,7 +61,13 @@ class ConvEncoder(nn.Module):
     Used as the SARNN key-point encoder, the image encoder of both models, and the TAIRNN token encoder.
     """
 
-    def __init__(self, hidden_channels: tuple[int, ...], out_channels: int, strides: tuple[int, ...]):
+    def __init__(
+        self,
+        hidden_channels: tuple[int, ...],
+        out_channels: int,
+        strides: tuple[int, ...],
+        padding_mode: str = "zeros",
+    ):
         super().__init__()
         if len(strides) != len(hidden_channels) + 1:
             raise ValueError(
@@ -71,7 +77,8 @@ class ConvEncoder(nn.Module):
         channels = (3, *hidden_channels, out_channels)
         for c_in, c_out, stride in zip(channels[:-1], channels[1:], strides, strict=True):
             kernel, padding = conv_geometry(stride)
-            layers += [nn.Conv2d(c_in, c_out, kernel, stride, padding), nn.LeakyReLU(NEGATIVE_SLOPE)]
+            conv = nn.Conv2d(c_in, c_out, kernel, stride, padding, padding_mode=padding_mode)
+            layers += [conv, nn.LeakyReLU(NEGATIVE_SLOPE)]
         self.net = nn.Sequential(*layers)
 
     def forward(self, image: Tensor) -> Tensor:

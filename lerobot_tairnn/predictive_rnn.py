@@ -50,6 +50,10 @@ class PredictiveRNNConfig(PreTrainedConfig):
         encoder_strides: stride of each encoder layer, 1 (3x3, no padding, the reference) or 2 (4x4,
             halves the map). (1, 1, 1) is the reference 58x58 map at 64x64; (2, 2, 1) gives 14x14 and is
             about 15x cheaper. The image decoder mirrors them.
+        encoder_padding_mode: how the stride-2 encoder layers pad the frame ("zeros", "replicate" or
+            "reflect"; stride-1 layers do not pad). Zero padding gives the border of every feature map a
+            signature of its own whatever the image shows; "replicate" makes border features look like their
+            neighbours'.
         hidden_dim: LSTM state size (the reference rec_dim is 50).
         heatmap_size: width of the heatmaps made from predicted points, exp(-d^2 / heatmap_size).
         encoder_chunk_frames: in training the encoders and decoder run over all frames of a batch at once;
@@ -91,6 +95,7 @@ class PredictiveRNNConfig(PreTrainedConfig):
     num_attention_points: int = 6
     encoder_channels: tuple[int, ...] = (16, 32)
     encoder_strides: tuple[int, ...] = (2, 2, 1)
+    encoder_padding_mode: str = "zeros"
     hidden_dim: int = 64
     heatmap_size: float = 0.05
     encoder_chunk_frames: int = 0
@@ -121,6 +126,10 @@ class PredictiveRNNConfig(PreTrainedConfig):
             raise ValueError(f"num_attention_points must be positive, got {self.num_attention_points}")
         if not 0.0 <= self.input_mixing_ratio <= 1.0:
             raise ValueError(f"input_mixing_ratio must be in [0, 1], got {self.input_mixing_ratio}")
+        if self.encoder_padding_mode not in ("zeros", "replicate", "reflect"):
+            raise ValueError(
+                f"encoder_padding_mode must be 'zeros', 'replicate' or 'reflect', got {self.encoder_padding_mode!r}"
+            )
         self.encoder_channels = tuple(self.encoder_channels)
         self.encoder_strides = tuple(self.encoder_strides)
 
@@ -238,7 +247,9 @@ class PredictiveRNN(nn.Module):
         action_dim = config.action_feature.shape[0]
         self.config = config
         self.attention = attention
-        self.image_encoder = ConvEncoder(config.encoder_channels, k, config.encoder_strides)
+        self.image_encoder = ConvEncoder(
+            config.encoder_channels, k, config.encoder_strides, config.encoder_padding_mode
+        )
         self.core = nn.LSTMCell(2 * k + state_dim, config.hidden_dim)
         self.action_head = nn.Linear(config.hidden_dim, action_dim)
         self.point_head = nn.Linear(config.hidden_dim, 2 * k)

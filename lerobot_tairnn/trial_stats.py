@@ -135,6 +135,57 @@ def attention_spread(trials: Sequence[Mapping[str, Any]]) -> dict[str, Any] | No
     }
 
 
+# A point "follows" the sphere or the tool when a linear map of that object's image position explains at
+# least this share of the variance of the point's position.
+FOLLOWS_R2 = 0.5
+
+
+def explained_variance(target: np.ndarray, regressor: np.ndarray) -> float:
+    """R^2 of the least-squares affine fit of `target` (n, d) from `regressor` (n, m), pooled over d."""
+    design = np.column_stack([regressor, np.ones(len(regressor))])
+    coefficients, *_ = np.linalg.lstsq(design, target, rcond=None)
+    residual = ((target - design @ coefficients) ** 2).sum()
+    total = ((target - target.mean(axis=0)) ** 2).sum()
+    return float(1.0 - residual / total) if total > 1e-12 else 0.0
+
+
+def attention_follows(trials: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
+    """What each attention point follows: the share of its position's variance (R^2, pooled over every step
+    of every trial) that an affine map of the sphere's image position explains, and the same for the tool
+    tip's. A policy can only find the sphere through a point that follows it (the sphere does not move
+    during the approach, so only trials with spheres in different places tell it apart from a static point).
+
+    Returns {"sphere_r2": [k], "tool_r2": [k], "sphere_points": n, "tool_points": m, "threshold": FOLLOWS_R2},
+    None when the trials lack attention points or image positions.
+    """
+    usable = [
+        t
+        for t in trials
+        if t.get("attention_points") and t.get("sphere_image_xy") and t.get("tool_tip_image_xy")
+    ]
+    if len(usable) < 2:
+        return None
+    points = np.concatenate([np.asarray(t["attention_points"], dtype=float) for t in usable])  # (N, k, 2)
+    sphere = np.concatenate(
+        [
+            np.tile(np.asarray(t["sphere_image_xy"], dtype=float), (len(t["attention_points"]), 1))
+            for t in usable
+        ]
+    )
+    tool = np.concatenate(
+        [np.asarray(t["tool_tip_image_xy"], dtype=float)[: len(t["attention_points"])] for t in usable]
+    )
+    sphere_r2 = [explained_variance(points[:, j], sphere) for j in range(points.shape[1])]
+    tool_r2 = [explained_variance(points[:, j], tool) for j in range(points.shape[1])]
+    return {
+        "sphere_r2": np.round(sphere_r2, 3).tolist(),
+        "tool_r2": np.round(tool_r2, 3).tolist(),
+        "sphere_points": int(sum(r >= FOLLOWS_R2 for r in sphere_r2)),
+        "tool_points": int(sum(r >= FOLLOWS_R2 for r in tool_r2)),
+        "threshold": FOLLOWS_R2,
+    }
+
+
 def format_spread(spread: Mapping[str, Any]) -> str:
     """`"0.105, 0.147, ..."`: the attention points' spread across trials, as `attention_spread` gives it."""
     return ", ".join(f"{v:.3f}" for v in spread["spread_across_trials"])
@@ -200,5 +251,12 @@ def table1_markdown(table: Mapping[str, Any], title: str | None = None) -> str:
             f"{format_spread(spread)}; "
             f"{spread['static_points']} of {len(spread['spread_across_trials'])} static "
             f"(< {spread['static_threshold']})."
+        )
+    follows = table.get("attention_follows")
+    if follows:
+        lines.append(
+            f"Points that follow the sphere (R² >= {follows['threshold']}): {follows['sphere_points']} "
+            f"(R² {', '.join(f'{v:.2f}' for v in follows['sphere_r2'])}); the tool tip: {follows['tool_points']} "
+            f"(R² {', '.join(f'{v:.2f}' for v in follows['tool_r2'])})."
         )
     return "\n".join(lines) + "\n"

@@ -85,6 +85,35 @@ def test_summarize_by_area():
     assert overall["success_rate"] == 0.5
 
 
+def test_attention_follows_tells_a_sphere_point_from_a_tool_point():
+    # Point 0 sits on the sphere (half scale plus an offset), point 1 on the tool tip, point 2 never moves.
+    rng = np.random.default_rng(0)
+    trials = []
+    for _ in range(6):
+        sphere = rng.uniform(0.2, 0.8, size=2)
+        tool = rng.uniform(0.1, 0.9, size=(5, 2))
+        points = [[0.5 * sphere + 0.1, tip, [0.0, 0.5]] for tip in tool]
+        trials.append(
+            {
+                "attention_points": points,
+                "sphere_image_xy": sphere.tolist(),
+                "tool_tip_image_xy": tool.tolist(),
+            }
+        )
+    follows = trial_stats.attention_follows(trials)
+    assert follows["sphere_r2"][0] == pytest.approx(1.0)
+    assert follows["tool_r2"][1] == pytest.approx(1.0)
+    assert follows["sphere_r2"][1] < 0.5 and follows["tool_r2"][0] < 0.5
+    assert follows["sphere_r2"][2] == 0.0 and follows["tool_r2"][2] == 0.0
+    assert (follows["sphere_points"], follows["tool_points"]) == (1, 1)
+    assert trial_stats.attention_follows([{"attention_points": [[[0, 0]]]}]) is None
+    table = {
+        **evaluate.build_table("sarnn", "ckpt", "paper", [_trial("I", 5.0, 3, True)]),
+        "attention_follows": follows,
+    }
+    assert "follow the sphere (R² >= 0.5): 1 (R² 1.00" in trial_stats.table1_markdown(table)
+
+
 def test_attention_spread_finds_the_points_that_never_move():
     # Point 0 sits on the image border in every trial; point 1 starts where the (trial's) sphere is and
     # moves by 0.1 between the two steps of each trial.
@@ -133,7 +162,9 @@ def _synthetic_table():
 def test_table1_json_layout(tmp_path):
     evaluate.write_outputs(_synthetic_table(), tmp_path)
     table = json.loads((tmp_path / "table1.json").read_text())
-    assert list(table) == ["model", "checkpoint", "distractors", "areas", "overall", "attention", "trials"]
+    assert list(table) == [
+        "model", "checkpoint", "distractors", "areas", "overall", "attention", "attention_follows", "trials"
+    ]  # fmt: skip
     assert table["model"] == "tairnn" and table["distractors"] == "paper"
     assert list(table["areas"]) == list(AREAS)
     for summary in [*table["areas"].values(), table["overall"]]:
@@ -265,6 +296,9 @@ def test_evaluator_loop_on_real_env(tmp_path):
         assert len(trial["distance_mm"]) == steps and len(trial["tool_in_view"]) == steps
         assert np.asarray(trial["attention_points"]).shape == (steps, 6, 2)
         assert len(trial["sphere_position_m"]) == 3
+        # the sphere and the tool tip are seen in the frame during the approach
+        assert 0 < trial["sphere_image_xy"][0] < 1 and 0 < trial["sphere_image_xy"][1] < 1
+        assert np.asarray(trial["tool_tip_image_xy"]).shape == (steps, 2)
         # the curve-based metrics agree with the env's own bookkeeping
         assert trial["min_distance_mm"] == pytest.approx(trial["env_min_distance_mm"], abs=1e-3)
         assert trial["steps_to_min"] == trial["env_steps_to_min_distance"]

@@ -82,6 +82,15 @@ def test_encoder_and_decoder_sizes_mirror(strides):
     assert decoder_output_size(side, strides) == 64
 
 
+@pytest.mark.parametrize("padding_mode, border_differs", [("zeros", True), ("replicate", False)])
+def test_zero_padding_marks_the_border_and_replicate_padding_does_not(padding_mode, border_differs):
+    torch.manual_seed(0)
+    encoder = ConvEncoder((8,), 4, (2, 2), padding_mode)
+    features = encoder(torch.full((1, 3, 32, 32), 0.5))  # a uniform frame: no content anywhere
+    border_gap = (features[..., 0, :] - features[..., 4, 4:5]).abs().max()
+    assert bool(border_gap > 1e-4) is border_differs
+
+
 def test_reference_geometry_is_58x58():
     assert encoder_output_size(64, (1, 1, 1)) == 58
 

@@ -224,6 +224,11 @@ def test_malformed_camera_pose_quaternion_is_rejected():
         make("tairnn", camera_pose=[0, 0, 0.5, 0, 0, 0, 0])
 
 
+def test_unknown_encoder_padding_mode_is_rejected():
+    with pytest.raises(ValueError, match="encoder_padding_mode"):
+        make("sarnn", encoder_padding_mode="circularish")
+
+
 @pytest.mark.parametrize("name", MODELS)
 def test_image_size_the_encoder_cannot_fit(name):
     config_cls, policy_cls, _, extra = MODELS[name]

@@ -19,6 +19,11 @@ class SARNNPolicy(PredictiveRNNPolicy):
     )
 
     def make_attention(self, config: SARNNConfig, state_scaler: MinMaxScaler, dataset_meta) -> nn.Module:
-        encoder = ConvEncoder(config.encoder_channels, config.num_attention_points, config.encoder_strides)
+        encoder = ConvEncoder(
+            config.encoder_channels,
+            config.num_attention_points,
+            config.encoder_strides,
+            config.encoder_padding_mode,
+        )
         xavier_init(encoder)
         return SpatialSoftmaxAttention(encoder, config.spatial_softmax_temperature)

@@ -38,7 +38,9 @@ class TAIRNNPolicy(PredictiveRNNPolicy):
         transform = CameraFrameTransform(config.camera_pose)
         with torch.no_grad():
             center = transform(state_scaler.to_raw(torch.zeros(state_scaler.low.shape))[:3])
-        encoder = ConvEncoder(config.encoder_channels, config.token_dim, config.encoder_strides)
+        encoder = ConvEncoder(
+            config.encoder_channels, config.token_dim, config.encoder_strides, config.encoder_padding_mode
+        )
         xavier_init(encoder)
         return StateQueriedCrossAttention(
             encoder,
