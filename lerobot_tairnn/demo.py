@@ -407,7 +407,10 @@ def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) 
         "Spread: SD over the trials of each point's position at the first step (the spheres lie centimetres "
         f"apart). A point under {trial_stats.STATIC_POINT_SPREAD} is static: it sits on a fixed spot, often "
         "an image border, whatever the scene. A model whose points are all static acts the same in every "
-        "area.",
+        "area. Following the sphere: the sphere's image position explains at least half the variance of the "
+        "point's first-step position across trials (before the tool moves); following the tool tip: the tip's "
+        "motion explains at least half of the point's motion within trials (`attention_follows` in "
+        "table1.json holds each point's R²).",
         "",
         "## Figures (area II, first trial, the same initial state for both models)",
         "",

@@ -205,12 +205,15 @@ class StateQueriedCrossAttention(nn.Module):
         position_scale_m: float,
         query_init_logit_std: float = 1.0,
         query_position_init_logit_std: float | None = None,
+        key_layer_norm: bool = True,
     ):
         super().__init__()
         self.token_encoder = token_encoder
         self.positional_encoding = nn.Parameter(torch.zeros(map_shape[0] * map_shape[1], token_dim))
         nn.init.normal_(self.positional_encoding, std=0.02)
-        self.key_norm = nn.LayerNorm(token_dim)
+        # The paper's keys are layer-normalised per token; without it (an ablation) a token's feature
+        # magnitude, which is how SARNN's maps find salient spots, survives into the logits.
+        self.key_norm = nn.LayerNorm(token_dim) if key_layer_norm else nn.Identity()
         self.camera_transform = camera_transform
         # Camera-frame positions are centred and scaled so the query layers see inputs of order 1.
         self.register_buffer("position_center_camera", position_center_camera.clone())

@@ -146,17 +146,20 @@ def explained_variance(target: np.ndarray, regressor: np.ndarray) -> float:
     coefficients, *_ = np.linalg.lstsq(design, target, rcond=None)
     residual = ((target - design @ coefficients) ** 2).sum()
     total = ((target - target.mean(axis=0)) ** 2).sum()
-    return float(1.0 - residual / total) if total > 1e-12 else 0.0
+    return float(max(0.0, 1.0 - residual / total)) if total > 1e-12 else 0.0
 
 
 def attention_follows(trials: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
-    """What each attention point follows: the share of its position's variance (R^2, pooled over every step
-    of every trial) that an affine map of the sphere's image position explains, and the same for the tool
-    tip's. A policy can only find the sphere through a point that follows it (the sphere does not move
-    during the approach, so only trials with spheres in different places tell it apart from a static point).
+    """What each attention point follows, as shares of the variance of its position (R^2 of an affine fit).
+
+    sphere_r2: at the first step, across trials, explained by the sphere's image position; the tool has not
+    moved yet and its start does not depend on where the sphere is, so only a point that finds the sphere
+    scores. A policy can only steer to the sphere through such a point.
+    tool_r2: the point's motion within trials (each trial's mean removed), explained by the tool tip's; the
+    sphere does not move during the approach, so it cannot explain that motion.
 
     Returns {"sphere_r2": [k], "tool_r2": [k], "sphere_points": n, "tool_points": m, "threshold": FOLLOWS_R2},
-    None when the trials lack attention points or image positions.
+    None when fewer than two trials hold attention points and image positions.
     """
     usable = [
         t
@@ -165,18 +168,20 @@ def attention_follows(trials: Sequence[Mapping[str, Any]]) -> dict[str, Any] | N
     ]
     if len(usable) < 2:
         return None
-    points = np.concatenate([np.asarray(t["attention_points"], dtype=float) for t in usable])  # (N, k, 2)
-    sphere = np.concatenate(
-        [
-            np.tile(np.asarray(t["sphere_image_xy"], dtype=float), (len(t["attention_points"]), 1))
-            for t in usable
-        ]
-    )
-    tool = np.concatenate(
-        [np.asarray(t["tool_tip_image_xy"], dtype=float)[: len(t["attention_points"])] for t in usable]
-    )
-    sphere_r2 = [explained_variance(points[:, j], sphere) for j in range(points.shape[1])]
-    tool_r2 = [explained_variance(points[:, j], tool) for j in range(points.shape[1])]
+    first_points = np.stack(
+        [np.asarray(t["attention_points"][0], dtype=float) for t in usable]
+    )  # (trials, k, 2)
+    spheres = np.stack([np.asarray(t["sphere_image_xy"], dtype=float) for t in usable])
+    moves, tool_moves = [], []
+    for t in usable:
+        points = np.asarray(t["attention_points"], dtype=float)
+        tool = np.asarray(t["tool_tip_image_xy"], dtype=float)[: len(points)]
+        moves.append(points[: len(tool)] - points[: len(tool)].mean(axis=0))
+        tool_moves.append(tool - tool.mean(axis=0))
+    moves, tool_moves = np.concatenate(moves), np.concatenate(tool_moves)
+    k = first_points.shape[1]
+    sphere_r2 = [explained_variance(first_points[:, j], spheres) for j in range(k)]
+    tool_r2 = [explained_variance(moves[:, j], tool_moves) for j in range(k)]
     return {
         "sphere_r2": np.round(sphere_r2, 3).tolist(),
         "tool_r2": np.round(tool_r2, 3).tolist(),

@@ -89,7 +89,7 @@ def test_attention_follows_tells_a_sphere_point_from_a_tool_point():
     # Point 0 sits on the sphere (half scale plus an offset), point 1 on the tool tip, point 2 never moves.
     rng = np.random.default_rng(0)
     trials = []
-    for _ in range(6):
+    for _ in range(40):
         sphere = rng.uniform(0.2, 0.8, size=2)
         tool = rng.uniform(0.1, 0.9, size=(5, 2))
         points = [[0.5 * sphere + 0.1, tip, [0.0, 0.5]] for tip in tool]

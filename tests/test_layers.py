@@ -16,6 +16,7 @@ from lerobot_tairnn.layers import (
     encoder_output_size,
     expected_coordinates,
     quaternion_to_rotation_matrix,
+    xavier_init,
 )
 
 
@@ -95,7 +96,7 @@ def test_reference_geometry_is_58x58():
     assert encoder_output_size(64, (1, 1, 1)) == 58
 
 
-def _cross_attention(position_std):
+def _cross_attention(position_std, key_layer_norm=True):
     torch.manual_seed(0)
     return StateQueriedCrossAttention(
         ConvEncoder((8,), 16, (2, 1)),
@@ -107,6 +108,7 @@ def _cross_attention(position_std):
         position_scale_m=0.05,
         query_init_logit_std=10.0,
         query_position_init_logit_std=position_std,
+        key_layer_norm=key_layer_norm,
     )
 
 
@@ -141,3 +143,17 @@ def test_logit_spread_separates_the_position_part_from_the_bias_part():
     assert (blind_position < 0.1 * blind_bias).all()
     assert torch.allclose(blind_bias, sighted_bias)  # same seed, same bias and keys
     assert (sighted_position > 5 * blind_position).all()
+
+
+def test_keys_lose_the_token_magnitude_only_with_layer_norm():
+    # With zero conv biases (the reference init) and no positional encoding, a frame twice as bright gives
+    # tokens twice as large; per-token layer norm removes that scale, the ablation keeps it.
+    image = torch.rand(2, 3, 32, 32)
+    normed, raw = _cross_attention(None), _cross_attention(None, key_layer_norm=False)
+    for attention in (normed, raw):
+        xavier_init(attention.token_encoder)
+        with torch.no_grad():
+            attention.positional_encoding.zero_()
+    assert torch.allclose(normed.keys(2 * image), normed.keys(image), atol=1e-2)  # up to LayerNorm eps
+    assert torch.allclose(raw.keys(2 * image), 2 * raw.keys(image), atol=1e-5)
+    assert not torch.allclose(raw.keys(2 * image), raw.keys(image), atol=1e-2)

@@ -28,6 +28,8 @@ class TAIRNNConfig(PredictiveRNNConfig):
             end-effector position, for a scaled camera-frame offset of length 1 (the std of the query
             weights). None keeps PyTorch's Xavier scale, about 100 times smaller than the bias part: the
             queries then start, and in our runs stay, blind to where the tool is.
+        key_layer_norm: layer-normalise the keys per token, as the paper does (eq. 1). False is an ablation:
+            the keys keep each token's feature magnitude.
     """
 
     token_dim: int = 32
@@ -35,6 +37,7 @@ class TAIRNNConfig(PredictiveRNNConfig):
     position_scale_m: float = 0.05
     query_init_logit_std: float = 10.0
     query_position_init_logit_std: float | None = None
+    key_layer_norm: bool = True
 
     def __post_init__(self):
         super().__post_init__()

@@ -52,4 +52,5 @@ class TAIRNNPolicy(PredictiveRNNPolicy):
             config.position_scale_m,
             config.query_init_logit_std,
             config.query_position_init_logit_std,
+            config.key_layer_norm,
         )
