@@ -54,6 +54,9 @@ POSE_DIM = len(POSE_NAMES)
 # so a kill at the wrong moment truncates it. Removed once the recording completes.
 CHECKPOINT_DIR = ".recorder_checkpoint"
 DISTRACTOR_LEVELS = ("none", "paper", "strong")
+INITIAL_AREA_MODES = ("random", "cycle")
+# Values of env settings added after the first release, for datasets whose camera_info.json predates them.
+LEGACY_ENV_SETTINGS = {"initial_areas": "random"}
 
 
 @dataclass
@@ -94,6 +97,10 @@ class RecordEnvConfig:
         fps: control rate in Hz, also the dataset's fps.
         observation_height: endoscope image height in pixels.
         observation_width: endoscope image width in pixels.
+        initial_areas: where each episode's sphere starts. "random": the env draws one of the five
+            areas I-V from the episode's seed, so 15 episodes may cover an area once or not at all.
+            "cycle": episode i starts in area I-V in turn (i mod 5), so every 5 episodes cover each
+            area once and 15 give the 3 per area of the paper's evaluation protocol.
     """
 
     task: str = "ForcepsPickPlace-v0"
@@ -101,6 +108,7 @@ class RecordEnvConfig:
     fps: int = 18
     observation_height: int = 64
     observation_width: int = 64
+    initial_areas: str = "random"
 
 
 @dataclass
@@ -134,6 +142,10 @@ class RecordConfig:
         if self.env.distractors not in DISTRACTOR_LEVELS:
             raise ValueError(
                 f"--env.distractors must be one of {DISTRACTOR_LEVELS}, got {self.env.distractors!r}"
+            )
+        if self.env.initial_areas not in INITIAL_AREA_MODES:
+            raise ValueError(
+                f"--env.initial_areas must be one of {INITIAL_AREA_MODES}, got {self.env.initial_areas!r}"
             )
         if self.dataset.num_episodes < 1:
             raise ValueError(f"--dataset.num_episodes must be >= 1, got {self.dataset.num_episodes}")
@@ -181,7 +193,15 @@ def env_settings(cfg: RecordConfig) -> dict:
         "observation_height": cfg.env.observation_height,
         "observation_width": cfg.env.observation_width,
         "right_side_bias": cfg.expert.right_side_bias,
+        "initial_areas": cfg.env.initial_areas,
     }
+
+
+def episode_area(mode: str, episode_index: int) -> str | None:
+    """Initial area of episode `episode_index`, or None to let the env draw it from the seed."""
+    from gym_forceps.constants import AREA_NAMES
+
+    return AREA_NAMES[episode_index % len(AREA_NAMES)] if mode == "cycle" else None
 
 
 # ── Expert rollouts ───────────────────────────────────────────────────────────────────────────────────
@@ -202,17 +222,18 @@ def make_env(cfg: RecordEnvConfig):
 
 
 def run_expert_episode(
-    env, seed: int, right_side_bias: bool = False, on_step=None
+    env, seed: int, right_side_bias: bool = False, on_step=None, initial_area: str | None = None
 ) -> tuple[list[dict], bool]:
     """Roll out the scripted expert once; returns (frames, success).
 
     A frame is {"observation.image", "observation.state", "action"}: the observation the expert saw and
-    the 7-D pose it commanded next.
+    the 7-D pose it commanded next. `initial_area` None lets the env draw the area from `seed`.
     """
     from gym_forceps.expert import ScriptedExpert
 
     expert = ScriptedExpert(env.unwrapped, seed=seed, right_side_bias=right_side_bias)
-    obs, info = env.reset(seed=seed)
+    options = None if initial_area is None else {"initial_area": initial_area}
+    obs, info = env.reset(seed=seed, options=options)
     expert.reset()
     frames = []
     terminated = truncated = False
@@ -432,8 +453,9 @@ def check_compatible(root: Path, cfg: RecordConfig) -> None:
         problems.append("no meta/camera_info.json (not recorded by lerobot-tairnn-record)")
     else:
         for key, value in env_settings(cfg).items():
-            if stored.get("env", {}).get(key) != value:
-                problems.append(f"env {key} {stored.get('env', {}).get(key)!r} != {value!r}")
+            have = stored.get("env", {}).get(key, LEGACY_ENV_SETTINGS.get(key))
+            if have != value:
+                problems.append(f"env {key} {have!r} != {value!r}")
     if problems:
         raise RecordError(
             f"--resume=true but the dataset at {root} was recorded differently: " + "; ".join(problems)
@@ -542,6 +564,7 @@ def record(cfg: RecordConfig) -> Path:
                 frames, seed, skipped = _successful_episode(
                     env, cfg, episode_index, bar, ds.meta.total_frames
                 )
+                area = env.unwrapped.initial_area
                 skipped_total += skipped
                 with guard.critical():
                     for frame in frames:
@@ -550,7 +573,12 @@ def record(cfg: RecordConfig) -> Path:
                     # Checkpoint: close the parquet files so a kill cannot take this episode with it.
                     ds.finalize()
                     camera_info["recording"]["episodes"].append(
-                        {"episode_index": episode_index, "seed": seed, "skipped_seeds": skipped}
+                        {
+                            "episode_index": episode_index,
+                            "seed": seed,
+                            "initial_area": area,
+                            "skipped_seeds": skipped,
+                        }
                     )
                     write_camera_info(root, camera_info)
                     save_checkpoint(root)
@@ -589,7 +617,13 @@ def _successful_episode(env, cfg: RecordConfig, episode_index: int, bar, frames_
             if n % 25 == 0:
                 bar.set_postfix(frames=frames_before + n, seed=str(seed), skipped=len(skipped))
 
-        frames, success = run_expert_episode(env, seed, cfg.expert.right_side_bias, on_step=on_step)
+        frames, success = run_expert_episode(
+            env,
+            seed,
+            cfg.expert.right_side_bias,
+            on_step=on_step,
+            initial_area=episode_area(cfg.env.initial_areas, episode_index),
+        )
         if success:
             return frames, seed, skipped
         skipped.append(seed)

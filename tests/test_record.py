@@ -144,6 +144,8 @@ def test_camera_info(recorded):
     assert np.allclose(info["camera"]["intrinsics"], expected["intrinsics"])
     assert info["env"]["task"] == "ForcepsPickPlace-v0" and info["env"]["distractors"] == "paper"
     assert [e["episode_index"] for e in info["recording"]["episodes"]] == [0, 1]
+    assert info["env"]["initial_areas"] == "random"
+    assert all(e["initial_area"] in ("I", "II", "III", "IV", "V") for e in info["recording"]["episodes"])
     assert camera_pose_from_dataset(root.parent) is None  # not a dataset: no pose
 
 
@@ -163,6 +165,7 @@ def test_existing_dataset_without_resume_is_left_intact(recorded):
         ("--env.fps=10", "fps"),
         ("--dataset.use_videos=false", "use_videos"),
         ("--env.distractors=strong", "distractors"),
+        ("--env.initial_areas=cycle", "initial_areas"),
     ],
 )
 def test_resume_with_other_settings_is_refused(recorded, flag, message):
@@ -171,6 +174,35 @@ def test_resume_with_other_settings_is_refused(recorded, flag, message):
     with pytest.raises(SystemExit, match=message):
         main(cli_args(root, 3, "--resume=true", flag))
     assert file_snapshot(root) == before
+
+
+def test_cycle_of_initial_areas_continues_on_resume(tmp_path):
+    root = tmp_path / "cycle"
+    main(cli_args(root, 2, "--env.initial_areas=cycle"))
+    main(cli_args(root, 3, "--env.initial_areas=cycle", "--resume=true"))
+    info = read_camera_info(root)
+    assert [e["initial_area"] for e in info["recording"]["episodes"]] == ["I", "II", "III"]
+    assert LeRobotDataset(REPO_ID, root=root).num_episodes == 3
+
+
+def test_dataset_from_before_initial_areas_resumes_as_random(recorded, tmp_path):
+    root = tmp_path / "legacy"
+    shutil.copytree(recorded[0], root)
+    info_path = root / "meta" / "camera_info.json"
+    info = json.loads(info_path.read_text())
+    del info["env"]["initial_areas"]
+    info_path.write_text(json.dumps(info))
+    with pytest.raises(SystemExit, match="initial_areas"):
+        main(cli_args(root, 3, "--resume=true", "--env.initial_areas=cycle"))
+    main(cli_args(root, 3, "--resume=true"))
+    assert LeRobotDataset(REPO_ID, root=root).num_episodes == 3
+
+
+def test_bad_initial_areas_is_refused(tmp_path):
+    with pytest.raises(Exception) as err:  # draccus wraps the config's ValueError in a ParsingError
+        main(cli_args(tmp_path / "ds", 1, "--env.initial_areas=corners"))
+    assert "--env.initial_areas must be one of" in str(err.value.__cause__)
+    assert not (tmp_path / "ds").exists()
 
 
 def test_bad_roots(tmp_path):
