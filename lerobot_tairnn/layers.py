@@ -186,6 +186,18 @@ class CameraFrameTransform(nn.Module):
         return (points_base - self.camera_position) @ self.camera_from_base_rotation.T
 
 
+class ImageLayerNorm(nn.Module):
+    """Layer normalisation of a set of tokens (B, N, C) over all N*C values of each image, with a per-feature
+    gain and bias: GroupNorm with one group, on tokens."""
+
+    def __init__(self, num_features: int):
+        super().__init__()
+        self.norm = nn.GroupNorm(1, num_features)
+
+    def forward(self, tokens: Tensor) -> Tensor:
+        return self.norm(tokens.transpose(1, 2)).transpose(1, 2)
+
+
 class StateQueriedCrossAttention(nn.Module):
     """TAIRNN's attention generation (Sec. II-B, eqs. 1-3).
 
@@ -206,14 +218,23 @@ class StateQueriedCrossAttention(nn.Module):
         query_init_logit_std: float = 1.0,
         query_position_init_logit_std: float | None = None,
         key_layer_norm: bool = True,
+        key_norm_axes: str = "token",
     ):
         super().__init__()
         self.token_encoder = token_encoder
         self.positional_encoding = nn.Parameter(torch.zeros(map_shape[0] * map_shape[1], token_dim))
         nn.init.normal_(self.positional_encoding, std=0.02)
-        # The paper's keys are layer-normalised per token; without it (an ablation) a token's feature
-        # magnitude, which is how SARNN's maps find salient spots, survives into the logits.
-        self.key_norm = nn.LayerNorm(token_dim) if key_layer_norm else nn.Identity()
+        # The paper's keys are layer-normalised; per token (the transformer convention) that removes each
+        # token's feature magnitude, which is how SARNN's maps find salient spots. Over the whole image (Ba et
+        # al.'s layer) the keys get unit scale but keep which tokens respond more; none is an ablation.
+        if not key_layer_norm:
+            self.key_norm = nn.Identity()
+        elif key_norm_axes == "token":
+            self.key_norm = nn.LayerNorm(token_dim)
+        elif key_norm_axes == "image":
+            self.key_norm = ImageLayerNorm(token_dim)
+        else:
+            raise ValueError(f"key_norm_axes must be 'token' or 'image', got {key_norm_axes!r}")
         self.camera_transform = camera_transform
         # Camera-frame positions are centred and scaled so the query layers see inputs of order 1.
         self.register_buffer("position_center_camera", position_center_camera.clone())

@@ -96,7 +96,7 @@ def test_reference_geometry_is_58x58():
     assert encoder_output_size(64, (1, 1, 1)) == 58
 
 
-def _cross_attention(position_std, key_layer_norm=True):
+def _cross_attention(position_std, key_layer_norm=True, key_norm_axes="token"):
     torch.manual_seed(0)
     return StateQueriedCrossAttention(
         ConvEncoder((8,), 16, (2, 1)),
@@ -109,6 +109,7 @@ def _cross_attention(position_std, key_layer_norm=True):
         query_init_logit_std=10.0,
         query_position_init_logit_std=position_std,
         key_layer_norm=key_layer_norm,
+        key_norm_axes=key_norm_axes,
     )
 
 
@@ -157,3 +158,19 @@ def test_keys_lose_the_token_magnitude_only_with_layer_norm():
     assert torch.allclose(normed.keys(2 * image), normed.keys(image), atol=1e-2)  # up to LayerNorm eps
     assert torch.allclose(raw.keys(2 * image), 2 * raw.keys(image), atol=1e-5)
     assert not torch.allclose(raw.keys(2 * image), raw.keys(image), atol=1e-2)
+
+
+def test_image_layer_norm_keeps_which_tokens_respond_more():
+    # Both norms give keys of unit scale whatever the brightness; only the per-token one makes every key
+    # equally long, so only the per-image one lets a strongly responding token stand out in the logits.
+    image = torch.rand(2, 3, 32, 32)
+    per_token, per_image = _cross_attention(None), _cross_attention(None, key_norm_axes="image")
+    for attention in (per_token, per_image):
+        with torch.no_grad():
+            attention.positional_encoding.zero_()
+        keys = attention.keys(image)
+        assert keys.pow(2).mean().item() == pytest.approx(1.0, rel=0.05)
+    assert per_token.keys(image).norm(dim=-1).std().item() < 0.01  # up to LayerNorm eps
+    assert per_image.keys(image).norm(dim=-1).std().item() > 0.1
+    xavier_init(per_image.token_encoder)  # zero conv biases: tokens scale with the image
+    assert torch.allclose(per_image.keys(2 * image), per_image.keys(image), atol=1e-3)

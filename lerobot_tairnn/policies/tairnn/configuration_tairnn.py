@@ -28,8 +28,12 @@ class TAIRNNConfig(PredictiveRNNConfig):
             end-effector position, for a scaled camera-frame offset of length 1 (the std of the query
             weights). None keeps PyTorch's Xavier scale, about 100 times smaller than the bias part: the
             queries then start, and in our runs stay, blind to where the tool is.
-        key_layer_norm: layer-normalise the keys per token, as the paper does (eq. 1). False is an ablation:
-            the keys keep each token's feature magnitude.
+        key_layer_norm: layer-normalise the keys, as the paper does (eq. 1). False is an ablation: the keys
+            keep each token's feature magnitude and scale.
+        key_norm_axes: what the keys' LayerNorm normalises over; the paper's eq. 1 does not say. "token":
+            each token over its C features (the transformer convention; every key then has the same
+            magnitude). "image": all N x C values of an image together (Ba et al.'s layer; GroupNorm with one
+            group and a per-feature gain and bias), which keeps which tokens respond more strongly.
     """
 
     token_dim: int = 32
@@ -38,11 +42,16 @@ class TAIRNNConfig(PredictiveRNNConfig):
     query_init_logit_std: float = 10.0
     query_position_init_logit_std: float | None = None
     key_layer_norm: bool = True
+    key_norm_axes: str = "token"
 
     def __post_init__(self):
         super().__post_init__()
         if self.camera_pose is not None:
             validate_camera_pose(self.camera_pose)
+        if self.key_norm_axes not in ("token", "image"):
+            raise ValueError(
+                f"--policy.key_norm_axes must be 'token' or 'image', got {self.key_norm_axes!r}"
+            )
         if self.position_scale_m <= 0:
             raise ValueError(f"position_scale_m must be positive, got {self.position_scale_m}")
 

@@ -53,4 +53,5 @@ class TAIRNNPolicy(PredictiveRNNPolicy):
             config.query_init_logit_std,
             config.query_position_init_logit_std,
             config.key_layer_norm,
+            config.key_norm_axes,
         )
