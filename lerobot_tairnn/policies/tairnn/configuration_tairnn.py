@@ -49,9 +49,7 @@ class TAIRNNConfig(PredictiveRNNConfig):
         if self.camera_pose is not None:
             validate_camera_pose(self.camera_pose)
         if self.key_norm_axes not in ("token", "image"):
-            raise ValueError(
-                f"--policy.key_norm_axes must be 'token' or 'image', got {self.key_norm_axes!r}"
-            )
+            raise ValueError(f"--policy.key_norm_axes must be 'token' or 'image', got {self.key_norm_axes!r}")
         if self.position_scale_m <= 0:
             raise ValueError(f"position_scale_m must be positive, got {self.position_scale_m}")
 
