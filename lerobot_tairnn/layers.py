@@ -186,6 +186,9 @@ class CameraFrameTransform(nn.Module):
         return (points_base - self.camera_position) @ self.camera_from_base_rotation.T
 
 
+KEY_NORM_AXES = ("token", "image")  # what TAIRNN's key LayerNorm may normalise over
+
+
 class ImageLayerNorm(nn.Module):
     """Layer normalisation of a set of tokens (B, N, C) over all N*C values of each image, with a per-feature
     gain and bias: GroupNorm with one group, on tokens."""
@@ -234,7 +237,7 @@ class StateQueriedCrossAttention(nn.Module):
         elif key_norm_axes == "image":
             self.key_norm = ImageLayerNorm(token_dim)
         else:
-            raise ValueError(f"key_norm_axes must be 'token' or 'image', got {key_norm_axes!r}")
+            raise ValueError(f"key_norm_axes must be one of {KEY_NORM_AXES}, got {key_norm_axes!r}")
         self.camera_transform = camera_transform
         # Camera-frame positions are centred and scaled so the query layers see inputs of order 1.
         self.register_buffer("position_center_camera", position_center_camera.clone())

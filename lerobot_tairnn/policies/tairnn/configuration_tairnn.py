@@ -2,6 +2,7 @@ from dataclasses import dataclass
 
 from lerobot.configs import PreTrainedConfig
 
+from lerobot_tairnn.layers import KEY_NORM_AXES
 from lerobot_tairnn.predictive_rnn import PredictiveRNNConfig
 
 
@@ -33,7 +34,8 @@ class TAIRNNConfig(PredictiveRNNConfig):
         key_norm_axes: what the keys' LayerNorm normalises over; the paper's eq. 1 does not say. "token":
             each token over its C features (the transformer convention; every key then has the same
             magnitude). "image": all N x C values of an image together (Ba et al.'s layer; GroupNorm with one
-            group and a per-feature gain and bias), which keeps which tokens respond more strongly.
+            group and a per-feature gain and bias), which keeps which tokens respond more strongly. Unused
+            when key_layer_norm is false.
     """
 
     token_dim: int = 32
@@ -48,8 +50,10 @@ class TAIRNNConfig(PredictiveRNNConfig):
         super().__post_init__()
         if self.camera_pose is not None:
             validate_camera_pose(self.camera_pose)
-        if self.key_norm_axes not in ("token", "image"):
-            raise ValueError(f"--policy.key_norm_axes must be 'token' or 'image', got {self.key_norm_axes!r}")
+        if self.key_norm_axes not in KEY_NORM_AXES:
+            raise ValueError(
+                f"--policy.key_norm_axes must be one of {KEY_NORM_AXES}, got {self.key_norm_axes!r}"
+            )
         if self.position_scale_m <= 0:
             raise ValueError(f"position_scale_m must be positive, got {self.position_scale_m}")
 
