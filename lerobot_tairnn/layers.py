@@ -244,10 +244,11 @@ class StateQueriedCrossAttention(nn.Module):
         self.position_scale_m = position_scale_m
         # k independent Linear(3 -> C) layers, held as one batched weight.
         # Keys are layer-normalised (unit-variance components), so query components of std g give logits
-        # Q K^T / sqrt(C) of std about g. A flat softmax over N tokens learns slowly, so the bias (the part of
-        # each query that looks for the same content wherever the tool is) starts at the requested spread and
-        # the k maps begin peaked, as SARNN's low-temperature softmax does; the position-dependent weights
-        # start at the usual Xavier scale unless a spread is asked for (the logit std for a unit offset).
+        # Q K^T / sqrt(C) of std about g. The bias (the part of each query that looks for the same content
+        # wherever the tool is) starts at the requested spread: a large one starts the k maps peaked, and on
+        # per-token-normalised keys such peaks sit on arbitrary spots and stay there, so the default is soft.
+        # The position-dependent weights start at the usual Xavier scale unless a spread is asked for (the
+        # logit std for a unit offset).
         self.query_weight = nn.Parameter(torch.empty(num_points, token_dim, 3))
         if query_position_init_logit_std is None:
             nn.init.xavier_uniform_(self.query_weight)

@@ -18,6 +18,7 @@ from lerobot_tairnn.layers import (
     quaternion_to_rotation_matrix,
     xavier_init,
 )
+from lerobot_tairnn.policies.tairnn.configuration_tairnn import TAIRNNConfig
 
 
 def test_soft_argmax_of_a_peaked_map_finds_the_peak():
@@ -96,7 +97,7 @@ def test_reference_geometry_is_58x58():
     assert encoder_output_size(64, (1, 1, 1)) == 58
 
 
-def _cross_attention(position_std, key_layer_norm=True, key_norm_axes="token"):
+def _cross_attention(position_std, key_layer_norm=True, key_norm_axes="token", query_std=10.0):
     torch.manual_seed(0)
     return StateQueriedCrossAttention(
         ConvEncoder((8,), 16, (2, 1)),
@@ -106,7 +107,7 @@ def _cross_attention(position_std, key_layer_norm=True, key_norm_axes="token"):
         camera_transform=CameraFrameTransform([0.0, 0.0, 0.5, 0.0, 1.0, 0.0, 0.0]),
         position_center_camera=torch.zeros(3),
         position_scale_m=0.05,
-        query_init_logit_std=10.0,
+        query_init_logit_std=query_std,
         query_position_init_logit_std=position_std,
         key_layer_norm=key_layer_norm,
         key_norm_axes=key_norm_axes,
@@ -144,6 +145,17 @@ def test_logit_spread_separates_the_position_part_from_the_bias_part():
     assert (blind_position < 0.1 * blind_bias).all()
     assert torch.allclose(blind_bias, sighted_bias)  # same seed, same bias and keys
     assert (sighted_position > 5 * blind_position).all()
+
+
+def test_default_query_bias_starts_the_maps_soft_and_a_spread_of_10_starts_them_peaked():
+    # The spread of 10 (the default until 2026-12-15) put each map's mass on one arbitrary token of the
+    # layer-normalised keys at the start; those maps locked there when trained on 45 or 135 demonstrations.
+    image, position = torch.rand(8, 3, 32, 32), torch.tensor([[0.0, 0.0, 0.5]]).expand(8, 3)
+    tokens = _cross_attention(None)(image, position)[1][0, 0].numel()
+    soft = _cross_attention(None, query_std=TAIRNNConfig.query_init_logit_std)(image, position)[1]
+    peaked = _cross_attention(None, query_std=10.0)(image, position)[1]
+    assert soft.flatten(-2).max(-1).values.max().item() < 20 / tokens
+    assert peaked.flatten(-2).max(-1).values.median().item() > 0.5
 
 
 def test_keys_lose_the_token_magnitude_only_with_layer_norm():

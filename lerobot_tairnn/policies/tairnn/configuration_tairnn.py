@@ -23,8 +23,10 @@ class TAIRNNConfig(PredictiveRNNConfig):
         position_scale_m: camera-frame positions are centred on the data's mean and divided by this (m),
             so the query layers see inputs of order one.
         query_init_logit_std: initial spread of the attention logits Q K^T / sqrt(C), set through the
-            initialisation of the k query layers; about 1 is a near-uniform softmax over the tokens, which
-            learns slowly; the default 10 starts the maps peaked like SARNN's low-temperature spatial softmax.
+            initialisation of the k query layers' bias. The default 1 starts the maps soft (about PyTorch's
+            own Linear scale); 10, the default until 2026-12-15, starts them peaked like SARNN's
+            low-temperature spatial softmax, and with the per-token LayerNorm those peaks lock on arbitrary
+            spots when trained on 45 or 135 demonstrations (README, "Why TAIRNN failed with more data").
         query_position_init_logit_std: initial spread of the part of those logits that depends on the
             end-effector position, for a scaled camera-frame offset of length 1 (the std of the query
             weights). None keeps PyTorch's Xavier scale, about 100 times smaller than the bias part: the
@@ -41,7 +43,7 @@ class TAIRNNConfig(PredictiveRNNConfig):
     token_dim: int = 32
     camera_pose: list[float] | None = None
     position_scale_m: float = 0.05
-    query_init_logit_std: float = 10.0
+    query_init_logit_std: float = 1.0
     query_position_init_logit_std: float | None = None
     key_layer_norm: bool = True
     key_norm_axes: str = "token"
