@@ -26,7 +26,7 @@ class TAIRNNConfig(PredictiveRNNConfig):
             initialisation of the k query layers' bias. The default 1 starts the maps soft (about PyTorch's
             own Linear scale); 10, the default until 2026-12-15, starts them peaked like SARNN's
             low-temperature spatial softmax, and with the per-token LayerNorm those peaks lock on arbitrary
-            spots when trained on 45 or 135 demonstrations (README, "Why TAIRNN failed with more data").
+            spots when trained on 45 or 135 demonstrations (README, "Why TAIRNN's default changed").
         query_position_init_logit_std: initial spread of the part of those logits that depends on the
             end-effector position, for a scaled camera-frame offset of length 1 (the std of the query
             weights). None keeps PyTorch's Xavier scale, about 100 times smaller than the bias part: the
