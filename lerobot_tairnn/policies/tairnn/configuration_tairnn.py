@@ -26,13 +26,15 @@ class TAIRNNConfig(PredictiveRNNConfig):
             initialisation of the k query layers' bias. The default 1 starts the maps soft (about PyTorch's
             own Linear scale); 10, the default until 2026-12-15, starts them peaked like SARNN's
             low-temperature spatial softmax, and with the per-token LayerNorm those peaks lock on arbitrary
-            spots when trained on 45 or 135 demonstrations (README, "Why TAIRNN's default changed").
+            spots when trained on 45 or 135 demonstrations; the soft start avoided that on one training
+            seed of two (README, "Why TAIRNN's default changed").
         query_position_init_logit_std: initial spread of the part of those logits that depends on the
             end-effector position, for a scaled camera-frame offset of length 1 (the std of the query
             weights). None keeps PyTorch's Xavier scale, about 100 times smaller than the bias part: the
             queries then start, and in our runs stay, blind to where the tool is.
         key_layer_norm: layer-normalise the keys, as the paper does (eq. 1). False is an ablation: the keys
-            keep each token's feature magnitude and scale.
+            keep each token's feature magnitude and scale; in our runs it is the variant that does not
+            collapse on 45 demonstrations (two seeds of two).
         key_norm_axes: what the keys' LayerNorm normalises over; the paper's eq. 1 does not say. "token":
             each token over its C features (the transformer convention; every key then has the same
             magnitude). "image": all N x C values of an image together (Ba et al.'s layer; GroupNorm with one
