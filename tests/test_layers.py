@@ -151,9 +151,9 @@ def test_default_query_bias_starts_the_maps_soft_and_a_spread_of_10_starts_them_
     # The spread of 10 (the default until 2026-12-15) put each map's mass on one arbitrary token of the
     # layer-normalised keys at the start; those maps locked there when trained on 45 or 135 demonstrations.
     image, position = torch.rand(8, 3, 32, 32), torch.tensor([[0.0, 0.0, 0.5]]).expand(8, 3)
-    tokens = _cross_attention(None)(image, position)[1][0, 0].numel()
     soft = _cross_attention(None, query_std=TAIRNNConfig.query_init_logit_std)(image, position)[1]
     peaked = _cross_attention(None, query_std=10.0)(image, position)[1]
+    tokens = soft[0, 0].numel()
     assert soft.flatten(-2).max(-1).values.max().item() < 20 / tokens
     assert peaked.flatten(-2).max(-1).values.median().item() > 0.5
 
