@@ -204,7 +204,8 @@ class ImageLayerNorm(nn.Module):
 class StateQueriedCrossAttention(nn.Module):
     """TAIRNN's attention generation (Sec. II-B, eqs. 1-3).
 
-    K = LayerNorm(TokenEncoder(I_t) + positional encoding) over the N = Hp*Wp tokens, Q = k independent
+    K = LayerNorm(TokenEncoder(I_t) + positional encoding) over the N = Hp*Wp tokens (the LayerNorm is
+    optional: `key_layer_norm`), Q = k independent
     linear maps of the end-effector position in the camera frame, A = softmax(Q K^T / sqrt(C)) used directly
     as k spatial maps; their centroids are the k attention points.
     """
@@ -218,9 +219,9 @@ class StateQueriedCrossAttention(nn.Module):
         camera_transform: CameraFrameTransform,
         position_center_camera: Tensor,
         position_scale_m: float,
-        query_init_logit_std: float = 1.0,
+        query_init_logit_std: float = 10.0,
         query_position_init_logit_std: float | None = None,
-        key_layer_norm: bool = True,
+        key_layer_norm: bool = False,
         key_norm_axes: str = "token",
     ):
         super().__init__()
@@ -229,7 +230,8 @@ class StateQueriedCrossAttention(nn.Module):
         nn.init.normal_(self.positional_encoding, std=0.02)
         # The paper's keys are layer-normalised; per token (the transformer convention) that removes each
         # token's feature magnitude, which is how SARNN's maps find salient spots. Over the whole image (Ba et
-        # al.'s layer) the keys get unit scale but keep which tokens respond more; none is an ablation.
+        # al.'s layer) the keys get unit scale but keep which tokens respond more; with none (the default) every
+        # key keeps its magnitude.
         if not key_layer_norm:
             self.key_norm = nn.Identity()
         elif key_norm_axes == "token":
@@ -243,10 +245,11 @@ class StateQueriedCrossAttention(nn.Module):
         self.register_buffer("position_center_camera", position_center_camera.clone())
         self.position_scale_m = position_scale_m
         # k independent Linear(3 -> C) layers, held as one batched weight.
-        # Keys are layer-normalised (unit-variance components), so query components of std g give logits
+        # On layer-normalised keys (unit-variance components) query components of std g give logits
         # Q K^T / sqrt(C) of std about g. The bias (the part of each query that looks for the same content
         # wherever the tool is) starts at the requested spread: a large one starts the k maps peaked, and on
-        # per-token-normalised keys such peaks sit on arbitrary spots and stay there, so the default is soft.
+        # per-token-normalised keys such peaks sit on arbitrary spots and stay there, so the paper preset
+        # starts soft.
         # The position-dependent weights start at the usual Xavier scale unless a spread is asked for (the
         # logit std for a unit offset).
         self.query_weight = nn.Parameter(torch.empty(num_points, token_dim, 3))

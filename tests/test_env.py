@@ -128,6 +128,26 @@ def test_targets_clipped_to_workspace(env):
     assert np.all(pos >= C.WORKSPACE_LOW - 1e-3) and np.all(pos <= C.WORKSPACE_HIGH + 1e-3)
 
 
+def test_a_pushed_sphere_stops_near_where_the_push_left_it(env):
+    # Sweep the open jaws sideways through the sphere (across the jaw-opening axis, so it cannot pass
+    # between them), lift the tool clear, and wait: without rolling friction it rolled on for metres.
+    obs, _ = env.reset(seed=3, options={"initial_area": "I"})
+    quat, start = obs["agent_pos"][3:], env.sphere_position()
+    tip = start + [0.0, 0.03, 0.003]
+    for _ in range(15):
+        env.step(np.r_[tip, quat].astype(np.float32))
+    for _ in range(3):
+        tip = tip - [0.0, 0.02, 0.0]
+        env.step(np.r_[tip, quat].astype(np.float32))
+    for _ in range(3):
+        env.step(np.r_[tip + [0.0, 0.0, 0.05], quat].astype(np.float32))
+    released = env.sphere_position()
+    assert np.linalg.norm(released[:2] - start[:2]) > 0.005  # the sweep did push it
+    for _ in range(80):
+        env.step(np.r_[tip + [0.0, 0.0, 0.05], quat].astype(np.float32))
+    assert np.linalg.norm(env.sphere_position()[:2] - released[:2]) < 0.03
+
+
 def test_info_every_step_reward_and_min_distance(env):
     _, info = env.reset(seed=2, options={"initial_area": "I"})
     assert info["steps_to_min_distance"] == 0 and info["min_distance_mm"] == info["distance_mm"]

@@ -1,6 +1,8 @@
 """The shared building blocks, on inputs with known answers."""
 
+import json
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -18,7 +20,8 @@ from lerobot_tairnn.layers import (
     quaternion_to_rotation_matrix,
     xavier_init,
 )
-from lerobot_tairnn.policies.tairnn.configuration_tairnn import TAIRNNConfig
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
 
 def test_soft_argmax_of_a_peaked_map_finds_the_peak():
@@ -147,11 +150,13 @@ def test_logit_spread_separates_the_position_part_from_the_bias_part():
     assert (sighted_position > 5 * blind_position).all()
 
 
-def test_default_query_bias_starts_the_maps_soft_and_a_spread_of_10_starts_them_peaked():
-    # The spread of 10 (the default until 2026-12-15) put each map's mass on one arbitrary token of the
-    # layer-normalised keys at the start; those maps locked there when trained on 45 or 135 demonstrations.
+def test_paper_preset_query_bias_starts_the_maps_soft_and_a_spread_of_10_starts_them_peaked():
+    # With the paper's per-token LayerNorm a spread of 10 puts each map's mass on one arbitrary token at the
+    # start; those maps locked there when trained on 45 or 135 demonstrations, so the paper preset uses 1.
+    preset = json.loads((CONFIGS / "train_tairnn_paper.json").read_text())["policy"]
+    assert preset["key_layer_norm"] is True
     image, position = torch.rand(8, 3, 32, 32), torch.tensor([[0.0, 0.0, 0.5]]).expand(8, 3)
-    soft = _cross_attention(None, query_std=TAIRNNConfig.query_init_logit_std)(image, position)[1]
+    soft = _cross_attention(None, query_std=preset["query_init_logit_std"])(image, position)[1]
     peaked = _cross_attention(None, query_std=10.0)(image, position)[1]
     tokens = soft[0, 0].numel()
     assert soft.flatten(-2).max(-1).values.max().item() < 20 / tokens

@@ -63,7 +63,10 @@
 
     <body name="sphere" pos="0 0 0.01">
       <freejoint name="sphere"/>
-      <geom name="sphere" type="sphere" size="0.010" mass="0.0046" material="sphere"/>
+      <!-- Rolling friction (condim 6; a contact takes the larger of its two geoms' values): a silicone sphere
+           on a soft mat stops within about 2 cm of a push. Without it a nudge sent the sphere metres away. -->
+      <geom name="sphere" type="sphere" size="0.010" mass="0.0046" material="sphere" condim="6"
+            friction="1.2 0.02 0.005"/>
     </body>
 
     <body name="tool_target" mocap="true" pos="0 0 0.06" quat="0.772 -0.218 0.162 -0.574"/>

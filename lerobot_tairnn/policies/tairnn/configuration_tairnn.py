@@ -22,19 +22,21 @@ class TAIRNNConfig(PredictiveRNNConfig):
             dataset lerobot-tairnn-record wrote; a real-robot user sets it by flag. Saved with checkpoints.
         position_scale_m: camera-frame positions are centred on the data's mean and divided by this (m),
             so the query layers see inputs of order one.
-        query_init_logit_std: initial spread of the attention logits Q K^T / sqrt(C), set through the
-            initialisation of the k query layers' bias. The default 1 starts the maps soft (about PyTorch's
-            own Linear scale); 10, the default until 2026-12-15, starts them peaked like SARNN's
-            low-temperature spatial softmax, and with the per-token LayerNorm those peaks lock on arbitrary
-            spots when trained on 45 or 135 demonstrations; the soft start avoided that on one training
-            seed of two (README, "Why TAIRNN's default changed").
+        query_init_logit_std: initial spread of the attention logits Q K^T / sqrt(C) on layer-normalised
+            keys, set through the initialisation of the k query layers' bias (without the LayerNorm the
+            logits scale with the tokens' magnitude as well). 10 starts the maps peaked like SARNN's
+            low-temperature spatial softmax. With the paper's per-token LayerNorm such peaks lock on
+            arbitrary spots when trained on 45 or 135 demonstrations; a spread of 1 starts them soft and
+            avoided that on one training seed of two (README, "Why TAIRNN's default changed").
         query_position_init_logit_std: initial spread of the part of those logits that depends on the
             end-effector position, for a scaled camera-frame offset of length 1 (the std of the query
             weights). None keeps PyTorch's Xavier scale, about 100 times smaller than the bias part: the
             queries then start, and in our runs stay, blind to where the tool is.
-        key_layer_norm: layer-normalise the keys, as the paper does (eq. 1). False is an ablation: the keys
-            keep each token's feature magnitude and scale; in our runs it is the variant that does not
-            collapse on 45 demonstrations (two seeds of two).
+        key_layer_norm: layer-normalise the keys as the paper's eq. 1 does. The default, false, keeps each
+            token's feature magnitude, so the maps can find salient spots as SARNN's do: in our runs its maps
+            locked on static spots on none of the seeds tried (four at 15 demonstrations, two at 45), where
+            the per-token LayerNorm's did on some. configs/train_tairnn_paper.json
+            keeps the paper's LayerNorm (with a spread of 1).
         key_norm_axes: what the keys' LayerNorm normalises over; the paper's eq. 1 does not say. "token":
             each token over its C features (the transformer convention; every key then has the same
             magnitude). "image": all N x C values of an image together (Ba et al.'s layer; GroupNorm with one
@@ -45,9 +47,9 @@ class TAIRNNConfig(PredictiveRNNConfig):
     token_dim: int = 32
     camera_pose: list[float] | None = None
     position_scale_m: float = 0.05
-    query_init_logit_std: float = 1.0
+    query_init_logit_std: float = 10.0
     query_position_init_logit_std: float | None = None
-    key_layer_norm: bool = True
+    key_layer_norm: bool = False
     key_norm_axes: str = "token"
 
     def __post_init__(self):
