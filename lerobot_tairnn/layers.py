@@ -205,9 +205,9 @@ class StateQueriedCrossAttention(nn.Module):
     """TAIRNN's attention generation (Sec. II-B, eqs. 1-3).
 
     K = LayerNorm(TokenEncoder(I_t) + positional encoding) over the N = Hp*Wp tokens (the LayerNorm is
-    optional: `key_layer_norm`), Q = k independent
-    linear maps of the end-effector position in the camera frame, A = softmax(Q K^T / sqrt(C)) used directly
-    as k spatial maps; their centroids are the k attention points.
+    optional: `key_layer_norm`), Q = k independent linear maps of the end-effector position in the camera
+    frame, A = softmax(Q K^T / sqrt(C)) used directly as k spatial maps; their centroids are the k attention
+    points.
     """
 
     def __init__(

@@ -27,7 +27,8 @@ class TAIRNNConfig(PredictiveRNNConfig):
             logits scale with the tokens' magnitude as well). 10 starts the maps peaked like SARNN's
             low-temperature spatial softmax. With the paper's per-token LayerNorm such peaks lock on
             arbitrary spots when trained on 45 or 135 demonstrations; a spread of 1 starts them soft and
-            avoided that on one training seed of two (README, "Why TAIRNN's default changed").
+            avoided that on one training seed of two (docs/results-history.md, "Why TAIRNN's default
+            changed").
         query_position_init_logit_std: initial spread of the part of those logits that depends on the
             end-effector position, for a scaled camera-frame offset of length 1 (the std of the query
             weights). None keeps PyTorch's Xavier scale, about 100 times smaller than the bias part: the
@@ -35,8 +36,9 @@ class TAIRNNConfig(PredictiveRNNConfig):
         key_layer_norm: layer-normalise the keys as the paper's eq. 1 does. The default, false, keeps each
             token's feature magnitude, so the maps can find salient spots as SARNN's do: in our runs its maps
             locked on static spots on none of the seeds tried (four at 15 demonstrations, two at 45), where
-            the per-token LayerNorm's did on some. configs/train_tairnn_paper.json
-            keeps the paper's LayerNorm (with a spread of 1).
+            the per-token LayerNorm's did on some (README, "Why TAIRNN's keys have no
+            LayerNorm by default"). configs/train_tairnn_paper.json keeps the paper's LayerNorm (with a
+            spread of 1).
         key_norm_axes: what the keys' LayerNorm normalises over; the paper's eq. 1 does not say. "token":
             each token over its C features (the transformer convention; every key then has the same
             magnitude). "image": all N x C values of an image together (Ba et al.'s layer; GroupNorm with one
