@@ -219,10 +219,10 @@ class StateQueriedCrossAttention(nn.Module):
         camera_transform: CameraFrameTransform,
         position_center_camera: Tensor,
         position_scale_m: float,
-        query_init_logit_std: float = 10.0,
-        query_position_init_logit_std: float | None = None,
-        key_layer_norm: bool = False,
-        key_norm_axes: str = "token",
+        query_init_logit_std: float,
+        query_position_init_logit_std: float | None,
+        key_layer_norm: bool,
+        key_norm_axes: str,
     ):
         super().__init__()
         self.token_encoder = token_encoder
@@ -230,8 +230,8 @@ class StateQueriedCrossAttention(nn.Module):
         nn.init.normal_(self.positional_encoding, std=0.02)
         # The paper's keys are layer-normalised; per token (the transformer convention) that removes each
         # token's feature magnitude, which is how SARNN's maps find salient spots. Over the whole image (Ba et
-        # al.'s layer) the keys get unit scale but keep which tokens respond more; with none (the default) every
-        # key keeps its magnitude.
+        # al.'s layer) the keys get unit scale but keep which tokens respond more; without a norm (TAIRNN's default)
+        # every key keeps its magnitude.
         if not key_layer_norm:
             self.key_norm = nn.Identity()
         elif key_norm_axes == "token":

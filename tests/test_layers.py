@@ -165,7 +165,7 @@ def test_paper_preset_query_bias_starts_the_maps_soft_and_a_spread_of_10_starts_
 
 def test_keys_lose_the_token_magnitude_only_with_layer_norm():
     # With zero conv biases (the reference init) and no positional encoding, a frame twice as bright gives
-    # tokens twice as large; per-token layer norm removes that scale, the ablation keeps it.
+    # tokens twice as large; per-token layer norm removes that scale, keys without it keep it.
     image = torch.rand(2, 3, 32, 32)
     normed, raw = _cross_attention(None), _cross_attention(None, key_layer_norm=False)
     for attention in (normed, raw):
