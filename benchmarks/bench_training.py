@@ -7,7 +7,8 @@ Prints, measured side by side in one run (the machines are shared and noisy: com
 - the fp32 matmul peak (GFLOP/s) of a large square matmul;
 - training frames/s and achieved GFLOP/s (forward + backward convolutions and matmuls counted by
   torch.utils.flop_counter) for both models on the reference SARNN shapes (58x58 maps, strides 1,1,1) and on
-  the quick preset (14x14 maps, strides 2,2,1), for a few encoder batch shapes (`encoder_chunk_frames`);
+  the quick preset (14x14 maps, strides 2,2,1), for a few encoder batch shapes (`encoder_chunk_frames`), in
+  fp32 and in bfloat16 autocast (`--policy.use_amp=true`);
 - `select_action` latency (processors excluded) at batch 1: median and p95 in ms.
 Synthetic batches shaped like the recorded data (64x64, k = 6, 7-D state), so no dataset is needed.
 """
@@ -61,25 +62,29 @@ def matmul_peak_gflops(size: int = 2048, repeats: int = 10) -> float:
     return 2 * size**3 / best / 1e9
 
 
-def train_step(policy, optimizer, batch):
-    loss, _ = policy.forward(batch)
+def train_step(policy, optimizer, batch, amp: bool = False):
+    # What lerobot-train does with --policy.use_amp=true on a CPU: autocast to bfloat16 around the forward.
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
+        loss, _ = policy.forward(batch)
     optimizer.zero_grad()
     loss.backward()
     optimizer.step()
 
 
-def training_speed(policy, batch_size: int, steps: int, repeats: int) -> tuple[float, float]:
-    """(frames/s, achieved GFLOP/s) of optimiser steps on a synthetic batch, best of `repeats`."""
+def training_speed(policy, batch_size: int, steps: int, repeats: int, amp: bool) -> tuple[float, float]:
+    """(frames/s, achieved GFLOP/s) of optimiser steps on a synthetic batch, best of `repeats`; the FLOPs
+    are counted once in fp32 (autocast changes the precision, not the work)."""
     policy.train()
     optimizer = torch.optim.Adam(policy.parameters())
     batch = training_batch(batch_size, steps)
     with FlopCounterMode(display=False) as counter:
         train_step(policy, optimizer, batch)
     flops = counter.get_total_flops()
+    train_step(policy, optimizer, batch, amp)  # warm-up: oneDNN picks its kernels for the new dtype
     best = float("inf")
     for _ in range(repeats):
         start = time.perf_counter()
-        train_step(policy, optimizer, batch)
+        train_step(policy, optimizer, batch, amp)
         best = min(best, time.perf_counter() - start)
     return batch_size * steps / best, flops / best / 1e9
 
@@ -118,18 +123,29 @@ def main() -> None:
             encoder_strides=(2, 2, 1), sequence_length=48, batch_size=8, chunks=(0, 64, 128)
         ),
     }
-    print(f"{'shapes':<58} {'model':<7} {'chunk':>5} {'frames/s':>9} {'GFLOP/s':>8} {'of peak':>8}")
+    print(
+        f"{'shapes':<58} {'model':<7} {'chunk':>5} {'precision':>10} {'frames/s':>9} {'GFLOP/s':>8} "
+        f"{'of peak':>8}"
+    )
     for label, preset in presets.items():
         for name in ("sarnn", "tairnn"):
             for chunk in preset["chunks"]:
-                policy = make_policy(
-                    name,
-                    encoder_strides=preset["encoder_strides"],
-                    sequence_length=preset["sequence_length"],
-                    encoder_chunk_frames=chunk,
-                )
-                fps, gflops = training_speed(policy, preset["batch_size"], preset["sequence_length"], repeats)
-                print(f"{label:<58} {name:<7} {chunk:>5} {fps:>9.0f} {gflops:>8.1f} {gflops / peak:>7.0%}")
+                for amp in (False, True):
+                    policy = make_policy(
+                        name,
+                        encoder_strides=preset["encoder_strides"],
+                        sequence_length=preset["sequence_length"],
+                        encoder_chunk_frames=chunk,
+                    )
+                    fps, gflops = training_speed(
+                        policy, preset["batch_size"], preset["sequence_length"], repeats, amp
+                    )
+                    precision = "bf16 amp" if amp else "fp32"
+                    print(
+                        f"{label:<58} {name:<7} {chunk:>5} {precision:>10} {fps:>9.0f} {gflops:>8.1f} "
+                        f"{gflops / peak:>7.0%}",
+                        flush=True,
+                    )
     print()
     for strides in ((2, 2, 1), (1, 1, 1)):
         for name in ("sarnn", "tairnn"):

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_tairnn import trial_stats
+from lerobot_tairnn.record import scene_mismatch
 from lerobot_tairnn.training_jobs import (
     TrainJob,
     checkpoint_path,
@@ -115,6 +116,12 @@ def record_dataset(
         shutil.rmtree(root)
     have = dataset_episodes(root)
     if have >= num_episodes:
+        mismatch = scene_mismatch(root)
+        if mismatch:
+            raise RuntimeError(
+                f"The dataset at {root} cannot be reused: {mismatch}. Delete it and the runs trained on it "
+                "(or pass --force, which redoes every stage) to record it again."
+            )
         log.info("dataset %s already holds %d episodes: reused", root, have)
         return "reused"
     cmd = [

@@ -5,6 +5,7 @@ composition of them. Coordinates of attention points are always (x, y) = (column
 [0, 1] over the feature map, as in the reference SARNN.
 """
 
+import functools
 import math
 
 import torch
@@ -13,6 +14,25 @@ from torch import Tensor, nn
 
 # The reference SARNN uses LeakyReLU(0.3) after every layer.
 NEGATIVE_SLOPE = 0.3
+
+
+def in_float32(fn):
+    """Run `fn` in full precision even inside an autocast region (LeRobot's `--policy.use_amp`).
+
+    Autocast would run the convolutions in bfloat16, which is where the time goes and what they tolerate;
+    the soft-argmax over a 1e-4 temperature, the attention logits and the LSTM's cell state do not tolerate
+    it (a bfloat16 logit of 1 is off by up to 0.004, 40 logit units after the temperature), so they run here.
+    """
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        tensors = [a for a in (*args, *kwargs.values()) if isinstance(a, Tensor)]
+        device_type = tensors[0].device.type if tensors else "cpu"
+        args = [a.float() if isinstance(a, Tensor) and a.is_floating_point() else a for a in args]
+        with torch.autocast(device_type=device_type, enabled=False):
+            return fn(*args, **kwargs)
+
+    return wrapper
 
 
 def conv_geometry(stride: int) -> tuple[int, int]:
@@ -82,7 +102,9 @@ class ConvEncoder(nn.Module):
         self.net = nn.Sequential(*layers)
 
     def forward(self, image: Tensor) -> Tensor:
-        return self.net(image)
+        # oneDNN's CPU convolutions run 1.1x (14x14 maps) to 1.4x (58x58) faster on channels-last activations
+        # (benchmarks/bench_training.py); a conv keeps its input's memory format, so converting here is enough.
+        return self.net(image.contiguous(memory_format=torch.channels_last))
 
 
 def coordinate_grid(height: int, width: int, device=None, dtype=None) -> tuple[Tensor, Tensor]:
@@ -93,6 +115,7 @@ def coordinate_grid(height: int, width: int, device=None, dtype=None) -> tuple[T
     return grid_x.reshape(-1), grid_y.reshape(-1)
 
 
+@in_float32
 def expected_coordinates(maps: Tensor) -> Tensor:
     """Spatial soft-argmax of probability maps (B, k, H, W) that sum to 1: the centroids (B, k, 2) as (x, y)."""
     height, width = maps.shape[-2:]
@@ -112,6 +135,7 @@ class SpatialSoftArgmax(nn.Module):
         super().__init__()
         self.temperature = temperature
 
+    @in_float32
     def forward(self, logits: Tensor) -> tuple[Tensor, Tensor]:
         maps = torch.softmax(logits.flatten(-2) / self.temperature, dim=-1).view_as(logits)
         return expected_coordinates(maps), maps
@@ -152,7 +176,7 @@ class ImageDecoder(nn.Module):
         self.net = nn.Sequential(*layers)
 
     def forward(self, weighted_features: Tensor) -> Tensor:
-        return self.net(weighted_features)
+        return self.net(weighted_features.contiguous(memory_format=torch.channels_last))
 
 
 def quaternion_to_rotation_matrix(quaternion_wxyz: Tensor) -> Tensor:
@@ -281,7 +305,11 @@ class StateQueriedCrossAttention(nn.Module):
         return position_part.std(-1).mean(0), bias_part.std(-1).mean(0)
 
     def forward(self, image: Tensor, position_base: Tensor) -> tuple[Tensor, Tensor]:
-        scores = self.queries(position_base) @ self.keys(image).transpose(1, 2) * self.scale
+        return self.attention_maps(self.keys(image), position_base)
+
+    @in_float32
+    def attention_maps(self, keys: Tensor, position_base: Tensor) -> tuple[Tensor, Tensor]:
+        scores = self.queries(position_base) @ keys.transpose(1, 2) * self.scale
         maps = torch.softmax(scores, dim=-1).unflatten(-1, self.map_shape)
         return expected_coordinates(maps), maps
 

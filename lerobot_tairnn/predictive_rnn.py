@@ -12,6 +12,7 @@ frames later than `sequence_length` start mid-episode from a zero state; the def
 phase the paper evaluates.
 """
 
+import logging
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,6 +32,7 @@ from lerobot_tairnn.layers import (
     ImageDecoder,
     decoder_output_size,
     encoder_output_size,
+    in_float32,
     masked_mse,
     xavier_init,
 )
@@ -77,6 +79,10 @@ class PredictiveRNNConfig(PreTrainedConfig):
         optimizer_grad_clip_norm: gradient norm clip applied by lerobot-train (0 disables).
         scheduler_warmup_steps: None keeps a constant learning rate; an int selects linear warm-up over that
             many steps followed by cosine annealing to zero at the end of training.
+        use_amp (LeRobot's own field): train and evaluate in autocast. On a CPU that is bfloat16, which the
+            convolutions take (the time goes there) while the soft-argmax, attention logits, LSTM and heads
+            stay in fp32 (`layers.in_float32`). The quick preset sets it; on a CPU without bfloat16
+            instructions it warns and is best left off.
     """
 
     n_obs_steps: int = 1
@@ -132,6 +138,12 @@ class PredictiveRNNConfig(PreTrainedConfig):
             )
         self.encoder_channels = tuple(self.encoder_channels)
         self.encoder_strides = tuple(self.encoder_strides)
+        if self.use_amp and self.device == "cpu" and not cpu_has_native_bf16():
+            logging.warning(
+                "--policy.use_amp=true on a CPU without bfloat16 instructions (AVX512-BF16 or AMX): the "
+                "convolutions then run in emulated bfloat16, likely slower than fp32. Pass "
+                "--policy.use_amp=false."
+            )
 
     @property
     def observation_delta_indices(self) -> list[int]:
@@ -207,6 +219,12 @@ class PredictiveRNNConfig(PreTrainedConfig):
             )
 
 
+def cpu_has_native_bf16() -> bool:
+    """Whether this CPU computes bfloat16 in hardware (AVX512-BF16 or AMX), where autocast pays off."""
+    checks = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
+    return any(getattr(torch.cpu, name, lambda: False)() for name in checks)
+
+
 def chunked(fn, chunk: int, *tensors: Tensor) -> Tensor:
     """fn(*tensors) computed over slices of `chunk` rows (all at once when chunk <= 0), concatenated."""
     if chunk <= 0 or len(tensors[0]) <= chunk:
@@ -267,6 +285,7 @@ class PredictiveRNN(nn.Module):
         """Attention points (N, k, 2) and maps (N, k, Hm, Wm) for frames and their normalised states."""
         return self.attention(image, self.end_effector_position(state))
 
+    @in_float32
     def step(
         self, points: Tensor, state: Tensor, hidden: tuple[Tensor, Tensor] | None
     ) -> tuple[Tensor, Tensor, tuple[Tensor, Tensor]]:
@@ -364,7 +383,9 @@ def s_curve(step: int, warmup_steps: int) -> float:
 def check_finite(batch: dict[str, Tensor], keys: tuple[str, ...]) -> None:
     for key in keys:
         value = batch.get(key)
-        if isinstance(value, Tensor) and not torch.isfinite(value).all():
+        # A sum is NaN or inf whenever an entry is, at a third of the cost of an element-wise test on a
+        # training batch of images; the exact test only runs to confirm.
+        if isinstance(value, Tensor) and not torch.isfinite(value.sum()) and not torch.isfinite(value).all():
             raise ValueError(
                 f"'{key}' contains NaN or inf. Check the dataset (or the sensor/env feeding the policy); "
                 "LeRobot's normalisation cannot repair non-finite values."

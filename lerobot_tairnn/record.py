@@ -197,6 +197,31 @@ def env_settings(cfg: RecordConfig) -> dict:
     }
 
 
+def scene_mismatch(root: Path) -> str | None:
+    """Why the dataset at `root` does not come from the installed forceps scene, or None when it does.
+
+    A dataset recorded before scene hashes were stored cannot be checked: that is logged, not refused.
+    """
+    from gym_forceps.env import scene_sha256
+
+    stored = (read_camera_info(root) or {}).get("env", {}).get("scene_sha256")
+    if stored is None:
+        logger.warning(
+            "%s does not record which version of the forceps scene it was recorded on (it predates scene "
+            "hashes); if the scene changed since, record it again.",
+            root,
+        )
+        return None
+    installed = scene_sha256()
+    if stored != installed:
+        return (
+            f"it was recorded on another version of the forceps scene (scene_sha256 {stored[:12]}..., the "
+            f"installed gym_forceps/assets/forceps_scene.xml is {installed[:12]}...), so its physics or looks "
+            "differ from the simulation the policies are evaluated in"
+        )
+    return None
+
+
 def episode_area(mode: str, episode_index: int) -> str | None:
     """Initial area of episode `episode_index`, or None to let the env draw it from the seed."""
     from gym_forceps.constants import AREA_NAMES
@@ -456,6 +481,9 @@ def check_compatible(root: Path, cfg: RecordConfig) -> None:
             have = stored.get("env", {}).get(key, LEGACY_ENV_SETTINGS.get(key))
             if have != value:
                 problems.append(f"env {key} {have!r} != {value!r}")
+        mismatch = scene_mismatch(root)
+        if mismatch:
+            problems.append(mismatch + "; record a new dataset at another --dataset.root")
     if problems:
         raise RecordError(
             f"--resume=true but the dataset at {root} was recorded differently: " + "; ".join(problems)
@@ -535,9 +563,11 @@ def record(cfg: RecordConfig) -> Path:
 
     env = make_env(cfg.env)
     if ds is None:
+        from gym_forceps.env import scene_sha256
+
         camera_info = {
             "camera": env.unwrapped.camera_pose(),
-            "env": env_settings(cfg),
+            "env": {**env_settings(cfg), "scene_sha256": scene_sha256()},
             "recording": {"seed": cfg.seed, "robot_type": ROBOT_TYPE, "episodes": []},
         }
         ds = LeRobotDataset.create(

@@ -4,7 +4,11 @@ report; then a rerun reuses every stage."""
 import json
 from pathlib import Path
 
-from lerobot_tairnn.demo import main
+import pytest
+from gym_forceps.env import scene_sha256
+
+from lerobot_tairnn.camera_info import write_camera_info
+from lerobot_tairnn.demo import main, record_dataset
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
@@ -54,3 +58,18 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
     assert checkpoint.stat().st_mtime == mtime
     rerun = json.loads((out / "stages.json").read_text())
     assert all(rerun[name]["status"] == "reused" for name in rerun if name in stages and name != "report")
+
+
+@pytest.mark.parametrize("recorded_scene", ["installed", "other", "unknown"])
+def test_a_finished_dataset_is_reused_only_when_recorded_on_the_installed_scene(tmp_path, recorded_scene):
+    root = tmp_path / "data"
+    (root / "meta").mkdir(parents=True)
+    (root / "meta" / "info.json").write_text(json.dumps({"total_episodes": 2}))
+    env = {"installed": {"scene_sha256": scene_sha256()}, "other": {"scene_sha256": "0" * 64}, "unknown": {}}
+    write_camera_info(root, {"env": env[recorded_scene]})
+    if recorded_scene == "other":
+        with pytest.raises(RuntimeError, match="another version of the forceps scene.*--force"):
+            record_dataset(root, 2)
+    else:  # a dataset from before scene hashes cannot be checked: reused, with a warning
+        assert record_dataset(root, 2) == "reused"
+    assert (root / "meta" / "info.json").is_file()

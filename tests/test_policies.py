@@ -76,6 +76,31 @@ def test_every_parameter_gets_a_gradient(name):
 
 
 @pytest.mark.parametrize("name", MODELS)
+def test_under_bf16_autocast_the_points_and_recurrence_stay_float32_and_near_the_fp32_ones(name):
+    # What `--policy.use_amp=true` does on a CPU: lerobot-train and lerobot-eval run the policy in autocast.
+    policy = make(name, sequence_length=8, attention_loss_warmup_steps=0)
+    policy.train()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        loss, _ = policy.forward(training_batch(policy))
+    loss.backward()
+    assert torch.isfinite(loss)
+    assert all(p.grad is not None and p.grad.dtype == torch.float32 for p in policy.parameters())
+
+    policy.eval()
+    batch = step_batch()
+    actions, points = {}, {}
+    for amp in (False, True):
+        policy.reset()
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
+            actions[amp] = torch.cat([policy.select_action(batch) for _ in range(3)])
+        points[amp] = policy.last_attention["points"]
+    assert actions[True].dtype == points[True].dtype == policy.last_attention["maps"].dtype == torch.float32
+    # Only the convolutions ran in bfloat16 (8 mantissa bits): a point moves by well under a map cell.
+    assert (points[True] - points[False]).abs().max() < 0.25 / policy.config.feature_map_shape[0]
+    assert (actions[True] - actions[False]).abs().max() < 0.05
+
+
+@pytest.mark.parametrize("name", MODELS)
 def test_detached_attention_targets_change_only_the_generators_gradient(name):
     grads = {}
     for detach in (False, True):

@@ -14,6 +14,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")  # a broken local dataset must fail
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from gym_forceps.env import scene_sha256  # noqa: E402
 from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata  # noqa: E402
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 
@@ -145,6 +146,7 @@ def test_camera_info(recorded):
     assert info["env"]["task"] == "ForcepsPickPlace-v0" and info["env"]["distractors"] == "paper"
     assert [e["episode_index"] for e in info["recording"]["episodes"]] == [0, 1]
     assert info["env"]["initial_areas"] == "random"
+    assert info["env"]["scene_sha256"] == scene_sha256()
     assert all(e["initial_area"] in ("I", "II", "III", "IV", "V") for e in info["recording"]["episodes"])
     assert camera_pose_from_dataset(root.parent) is None  # not a dataset: no pose
 
@@ -185,12 +187,25 @@ def test_cycle_of_initial_areas_continues_on_resume(tmp_path):
     assert LeRobotDataset(REPO_ID, root=root).num_episodes == 3
 
 
+def test_resume_refuses_a_dataset_recorded_on_another_scene_and_changes_nothing(recorded, tmp_path):
+    root = tmp_path / "old_scene"
+    shutil.copytree(recorded[0], root)
+    info_path = root / "meta" / "camera_info.json"
+    info = json.loads(info_path.read_text())
+    info["env"]["scene_sha256"] = "0" * 64
+    info_path.write_text(json.dumps(info))
+    before = file_snapshot(root)
+    with pytest.raises(SystemExit, match="another version of the forceps scene"):
+        main(cli_args(root, 3, "--resume=true"))
+    assert file_snapshot(root) == before
+
+
 def test_dataset_from_before_initial_areas_resumes_as_random(recorded, tmp_path):
     root = tmp_path / "legacy"
     shutil.copytree(recorded[0], root)
     info_path = root / "meta" / "camera_info.json"
     info = json.loads(info_path.read_text())
-    del info["env"]["initial_areas"]
+    del info["env"]["initial_areas"], info["env"]["scene_sha256"]
     info_path.write_text(json.dumps(info))
     with pytest.raises(SystemExit, match="initial_areas"):
         main(cli_args(root, 3, "--resume=true", "--env.initial_areas=cycle"))

@@ -1,5 +1,6 @@
 """The forceps environment: a tool tip commanded by absolute poses, seen by a fixed endoscope camera."""
 
+import hashlib
 import os
 from importlib import resources
 
@@ -24,6 +25,15 @@ EGL_HINT = (
     "MuJoCo could not create an offscreen OpenGL context (MUJOCO_GL={gl}). With MUJOCO_GL=egl install the "
     "Debian packages `libegl1 libegl-mesa0 libgl1-mesa-dri` (or use MUJOCO_GL=osmesa with `libosmesa6`)."
 )
+
+
+SCENE_XML = resources.files("gym_forceps") / "assets" / "forceps_scene.xml"
+
+
+def scene_sha256() -> str:
+    """SHA-256 of the scene file the env simulates (bodies, masses, friction, contacts, lights). The recorder
+    stores it with every dataset, so episodes recorded on another version of the scene are not mixed in."""
+    return hashlib.sha256(SCENE_XML.read_bytes()).hexdigest()
 
 
 class ForcepsEnv(gym.Env):
@@ -78,8 +88,7 @@ class ForcepsEnv(gym.Env):
         self.obs_height, self.obs_width, self.fps = int(obs_height), int(obs_width), float(fps)
         self.metadata = {**self.metadata, "render_fps": round(fps)}
 
-        xml = resources.files("gym_forceps") / "assets" / "forceps_scene.xml"
-        self.model = mujoco.MjModel.from_xml_path(str(xml))
+        self.model = mujoco.MjModel.from_xml_path(str(SCENE_XML))
         self.data = mujoco.MjData(self.model)
         m = self.model
         self.model.vis.global_.offwidth = max(m.vis.global_.offwidth, self.obs_width)
