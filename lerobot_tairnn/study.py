@@ -21,11 +21,13 @@ import argparse
 import datetime as dt
 import json
 import logging
+import shutil
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from lerobot_tairnn import demo, trial_stats
+from lerobot_tairnn.record import scene_mismatch
 from lerobot_tairnn.training_jobs import TrainJob, changed_settings, checkpoint_path, training_complete
 from lerobot_tairnn.trial_stats import AREAS
 
@@ -44,6 +46,10 @@ def demo_run_reusable(demo_dir: Path, demos: int, seed: int, config_dir: Path | 
     data = Path(demo_dir) / "data"
     if demo.dataset_episodes(data) != demos:
         return False
+    mismatch = scene_mismatch(data)
+    if mismatch:
+        log.info("not reusing the demo's dataset %s: %s", data, mismatch)
+        return False
     camera_info = data / "meta" / "camera_info.json"
     if camera_info.is_file():
         recorded_seed = json.loads(camera_info.read_text()).get("recording", {}).get("seed")
@@ -57,6 +63,29 @@ def demo_run_reusable(demo_dir: Path, demos: int, seed: int, config_dir: Path | 
         if differences:
             log.info("not reusing %s, trained with other settings (%s)", train_dir, "; ".join(differences))
             return False
+    return True
+
+
+def adopt_demo_evaluation(
+    demo_eval: Path,
+    eval_dir: Path,
+    checkpoint: Path,
+    distractors: str,
+    trials_per_area: int,
+    seed: int,
+    steps: int,
+) -> bool:
+    """Copy the demo's evaluation of `checkpoint` into `eval_dir` (without its saved frames) when it was made
+    with the study's settings, so the study does not run it again. Returns whether it did."""
+    settings = (checkpoint, distractors, trials_per_area, seed, steps)
+    if demo.evaluation_complete(eval_dir, *settings, save_frames=False):
+        return False
+    if not demo.evaluation_complete(demo_eval, *settings, save_frames=False):
+        return False
+    if Path(eval_dir).exists():
+        shutil.rmtree(eval_dir)
+    shutil.copytree(demo_eval, eval_dir, ignore=shutil.ignore_patterns("frames"))  # copy2 keeps the mtimes
+    log.info("copied the demo's evaluation %s to %s", demo_eval, eval_dir)
     return True
 
 
@@ -171,7 +200,8 @@ def run_study(
     timer = demo.StageTimer(output_dir)
     rows = []
     for n in demos:
-        if demo_dir is not None and not force and demo_run_reusable(demo_dir, n, seed, config_dir):
+        reuse_demo = demo_dir is not None and not force and demo_run_reusable(demo_dir, n, seed, config_dir)
+        if reuse_demo:
             log.info("reusing the demo run in %s for %d demonstrations", demo_dir, n)
             train_dirs = {m: Path(demo_dir) / "train" / m for m in demo.MODELS}
         else:
@@ -190,6 +220,16 @@ def run_study(
         for lv in levels:
             for m in demo.MODELS:
                 eval_dir = output_dir / run_name(m, n, lv)
+                if reuse_demo:
+                    adopt_demo_evaluation(
+                        Path(demo_dir) / demo.eval_dir_name(m, lv),
+                        eval_dir,
+                        checkpoint_path(train_dirs[m]),
+                        lv,
+                        trials_per_area,
+                        seed,
+                        steps,
+                    )
                 timer.run(
                     f"eval {m} {n} ({lv})",
                     lambda m=m, d=eval_dir, lv=lv, td=train_dirs: demo.evaluate_model(

@@ -87,3 +87,32 @@ def test_the_study_reuses_the_demo_runs_only_while_their_settings_match(tmp_path
     shutil.rmtree(tmp_path / "train" / "sarnn")
     fake_finished_run(tmp_path / "train" / "sarnn", stale)
     assert not study.demo_run_reusable(tmp_path, 15, seed=0, config_dir=None)
+
+
+def test_the_study_copies_the_demos_evaluation_only_when_made_with_its_settings(tmp_path):
+    from lerobot_tairnn import study
+
+    checkpoint = tmp_path / "train" / "sarnn" / "checkpoints" / "last" / "pretrained_model"
+    demo_eval = tmp_path / "demo" / "sarnn"
+    (demo_eval / "frames").mkdir(parents=True)
+    (demo_eval / "frames" / "I.npz").write_bytes(b"frames")
+    (demo_eval / "table1.json").write_text("{}")
+    run = {
+        "checkpoint": str(checkpoint),
+        "distractors": "paper",
+        "trials_per_area": 10,
+        "seed": 0,
+        "steps": 100,
+    }
+    (demo_eval / "run_info.json").write_text(json.dumps(run))
+    settings = (checkpoint, "paper", 10, 0, 100)
+
+    other_eval = tmp_path / "study" / "sarnn-15demos-paper-3trials"
+    assert not study.adopt_demo_evaluation(demo_eval, other_eval, checkpoint, "paper", 3, 0, 100)
+    assert not other_eval.exists()
+
+    eval_dir = tmp_path / "study" / "sarnn-15demos-paper"
+    assert study.adopt_demo_evaluation(demo_eval, eval_dir, *settings)
+    assert json.loads((eval_dir / "run_info.json").read_text()) == run
+    assert (eval_dir / "table1.json").is_file() and not (eval_dir / "frames").exists()
+    assert not study.adopt_demo_evaluation(demo_eval, eval_dir, *settings)  # already there
