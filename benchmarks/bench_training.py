@@ -4,7 +4,7 @@
     python benchmarks/bench_training.py --quick    # fewer repeats
 
 Prints, measured side by side in one run (the machines are shared and noisy: compare ratios):
-- the fp32 matmul peak (GFLOP/s) of a large square matmul;
+- the fp32 matmul peak (GFLOP/s) of a large square matmul, and the bfloat16 one;
 - training frames/s and achieved GFLOP/s (forward + backward convolutions and matmuls counted by
   torch.utils.flop_counter) for both models on the reference SARNN shapes (58x58 maps, strides 1,1,1) and on
   the quick preset (14x14 maps, strides 2,2,1), for a few encoder batch shapes (`encoder_chunk_frames`), in
@@ -51,8 +51,8 @@ def training_batch(batch_size: int, steps: int) -> dict[str, torch.Tensor]:
     }
 
 
-def matmul_peak_gflops(size: int = 2048, repeats: int = 10) -> float:
-    a, b = torch.rand(size, size), torch.rand(size, size)
+def matmul_peak_gflops(size: int = 2048, repeats: int = 10, dtype=torch.float32) -> float:
+    a, b = torch.rand(size, size, dtype=dtype), torch.rand(size, size, dtype=dtype)
     a @ b
     best = float("inf")
     for _ in range(repeats):
@@ -113,7 +113,8 @@ def main() -> None:
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     peak = matmul_peak_gflops()
-    print(f"fp32 matmul peak: {peak:.1f} GFLOP/s\n")
+    print(f"fp32 matmul peak: {peak:.1f} GFLOP/s (the reference for 'of peak' below)")
+    print(f"bf16 matmul peak: {matmul_peak_gflops(dtype=torch.bfloat16):.1f} GFLOP/s\n")
 
     presets = {
         "reference shapes (58x58, strides 1,1,1, batch 5 x 24 steps)": dict(

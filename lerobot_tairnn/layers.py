@@ -17,18 +17,25 @@ NEGATIVE_SLOPE = 0.3
 
 
 def in_float32(fn):
-    """Run `fn` in full precision even inside an autocast region (LeRobot's `--policy.use_amp`).
+    """Run `fn` in fp32, with its floating-point tensor arguments cast up, even inside an autocast region
+    (LeRobot's `--policy.use_amp`).
 
-    Autocast would run the convolutions in bfloat16, which is where the time goes and what they tolerate;
-    the soft-argmax over a 1e-4 temperature, the attention logits and the LSTM's cell state do not tolerate
-    it (a bfloat16 logit of 1 is off by up to 0.004, 40 logit units after the temperature), so they run here.
+    Autocast runs the convolutions in bfloat16, which is where the time goes and what they tolerate. The
+    softmaxes, the attention logits and the LSTM's cell state need more than its 8 mantissa bits: a bfloat16
+    number is off by up to 0.4 %, which the reference's 1e-4 softmax temperature turns into tens of logit units,
+    and rounding errors would pile up in the cell state over a window. So those run here, on the (rounded)
+    outputs of the convolutions.
     """
+
+    def to_float(value):
+        return value.float() if isinstance(value, Tensor) and value.is_floating_point() else value
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         tensors = [a for a in (*args, *kwargs.values()) if isinstance(a, Tensor)]
         device_type = tensors[0].device.type if tensors else "cpu"
-        args = [a.float() if isinstance(a, Tensor) and a.is_floating_point() else a for a in args]
+        args = [to_float(a) for a in args]
+        kwargs = {k: to_float(v) for k, v in kwargs.items()}
         with torch.autocast(device_type=device_type, enabled=False):
             return fn(*args, **kwargs)
 
@@ -102,8 +109,9 @@ class ConvEncoder(nn.Module):
         self.net = nn.Sequential(*layers)
 
     def forward(self, image: Tensor) -> Tensor:
-        # oneDNN's CPU convolutions run 1.1x (14x14 maps) to 1.4x (58x58) faster on channels-last activations
-        # (benchmarks/bench_training.py); a conv keeps its input's memory format, so converting here is enough.
+        # oneDNN's CPU convolutions train 1.0-1.15x (the quick preset's 14x14 maps) to 1.4-1.7x (the reference
+        # 58x58 maps) faster on channels-last activations; a conv's output keeps its input's memory format, so
+        # converting the input is enough (the weights stay contiguous, as safetensors checkpoints need).
         return self.net(image.contiguous(memory_format=torch.channels_last))
 
 
