@@ -123,7 +123,6 @@ def coordinate_grid(height: int, width: int, device=None, dtype=None) -> tuple[T
     return grid_x.reshape(-1), grid_y.reshape(-1)
 
 
-@in_float32
 def expected_coordinates(maps: Tensor) -> Tensor:
     """Spatial soft-argmax of probability maps (B, k, H, W) that sum to 1: the centroids (B, k, 2) as (x, y)."""
     height, width = maps.shape[-2:]
