@@ -163,17 +163,24 @@ def evaluation_complete(
     steps: int,
     save_frames: bool,
 ) -> bool:
-    """Whether `eval_dir` holds an evaluation of this checkpoint with these settings, newer than it."""
+    """Whether `eval_dir` holds an evaluation of this checkpoint with these settings, newer than it, made on
+    the installed scene with the checkpoint's own `use_amp` (what the evaluator now does by default)."""
+    from gym_forceps.env import scene_sha256
+
     table, info = Path(eval_dir) / "table1.json", Path(eval_dir) / "run_info.json"
     if not (table.is_file() and info.is_file()):
         return False
     run = json.loads(info.read_text())
+    policy_config = Path(checkpoint) / "config.json"
+    use_amp = bool(json.loads(policy_config.read_text()).get("use_amp")) if policy_config.is_file() else False
     same = (
         run.get("checkpoint") == str(checkpoint)
         and run.get("distractors") == distractors
         and run.get("trials_per_area") == trials_per_area
         and run.get("seed") == seed
         and run.get("steps") == steps
+        and run.get("use_amp", False) == use_amp  # evaluations from before the flag ran in fp32
+        and run.get("scene_sha256") == scene_sha256()
     )
     weights = Path(checkpoint) / "model.safetensors"
     fresh = not weights.exists() or table.stat().st_mtime >= weights.stat().st_mtime

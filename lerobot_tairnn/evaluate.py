@@ -58,10 +58,14 @@ class PolicyArgs:
     Args:
         path: a checkpoint folder (`<train output>/checkpoints/last/pretrained_model`) or a Hub repo id.
         device: torch device for inference; the paper's model is small, the CPU is enough.
+        use_amp: run inference under `torch.autocast` (bfloat16 on CPU), as the stock lerobot-eval does for
+            a checkpoint trained with `--policy.use_amp=true`. None follows the checkpoint's config, so both
+            evaluators compute the same actions; false forces fp32.
     """
 
     path: str | None = None
     device: str = "cpu"
+    use_amp: bool | None = None
 
 
 @dataclass
@@ -323,11 +327,14 @@ def run_batch(
     env_preprocessor: Callable = _identity,
     env_postprocessor: Callable = _identity,
     keep_frames: Sequence[bool] | None = None,
+    use_amp: bool = False,
+    device: str = "cpu",
 ) -> tuple[list[dict], dict[int, dict[str, np.ndarray]]]:
     """Run the trials `specs` side by side in `envs[:len(specs)]`, the stock `rollout()` step sequence.
 
     Per step: `preprocess_observation` -> add "task" -> env_preprocessor -> preprocessor ->
-    `policy.select_action` -> postprocessor -> env_postprocessor -> numpy -> `env.step` for each env.
+    `policy.select_action` (under autocast with `use_amp`, as lerobot-eval) -> postprocessor ->
+    env_postprocessor -> numpy -> `env.step` for each env.
     A trial that terminates early is no longer stepped; its rows are padded with its last state.
     The envs are plain gym envs, not a `SyncVectorEnv`: a vector env's `reset(options=...)` hands the same
     options to every sub-env, and each trial here needs its own `initial_area`.
@@ -342,6 +349,7 @@ def run_batch(
     envs = envs[:n]
     keep_frames = list(keep_frames) if keep_frames is not None else [False] * n
 
+    device_type = torch.device(device).type
     policy.reset()
     observations, initial = [], []
     for env, spec in zip(envs, specs, strict=True):
@@ -376,7 +384,7 @@ def run_batch(
         batch["task"] = [TASK_DESCRIPTION] * n
         batch = env_preprocessor(batch)
         batch = preprocessor(batch)
-        with torch.inference_mode():
+        with torch.inference_mode(), torch.autocast(device_type=device_type, enabled=use_amp):
             action = policy.select_action(batch)
         points, maps = _attention(policy)
         points_per_step.append(points)
@@ -494,6 +502,7 @@ def evaluate_policy(
     env_shape: dict[str, int] | None = None,
     fps: float = 18.0,
     device: str = "cpu",
+    use_amp: bool = False,
     progress: bool = True,
     torch_threads: int = 1,
 ) -> dict[str, Any]:
@@ -502,6 +511,8 @@ def evaluate_policy(
     Works with any object that has `reset()`, `select_action(batch)` and optionally `last_attention`.
     Returns the table dict.
     """
+    from gym_forceps.env import scene_sha256
+
     from lerobot_tairnn.env_config import ForcepsEnvConfig
 
     env_shape = env_shape or {"height": 64, "width": 64, "action_dim": 7}
@@ -543,6 +554,8 @@ def evaluate_policy(
                     env_preprocessor,
                     env_postprocessor,
                     keep,
+                    use_amp=use_amp,
+                    device=device,
                 )
                 trials.extend(chunk_trials)
                 for i, arrays in saved.items():
@@ -568,6 +581,8 @@ def evaluate_policy(
         "seed": seed,
         "batch_size": batch_size,
         "device": device,
+        "use_amp": use_amp,
+        "scene_sha256": scene_sha256(),
         "wall_s": round(wall_s, 3),
         "trials_per_s": round(len(specs) / wall_s, 4),
         "machine": f"{platform.platform()}, {platform.machine()}, {os.cpu_count()} CPUs",
@@ -594,6 +609,7 @@ def evaluate_checkpoint(cfg: ForcepsEvalConfig, progress: bool = True) -> dict[s
     policy, preprocessor, postprocessor, policy_cfg = load_policy(checkpoint, cfg.policy.device)
     env_shape = env_shape_from_config(policy_cfg)
     check_features(policy_cfg, env_policy_features(**env_shape))
+    use_amp = policy_cfg.use_amp if cfg.policy.use_amp is None else cfg.policy.use_amp
     return evaluate_policy(
         policy,
         cfg.output_dir,
@@ -610,6 +626,7 @@ def evaluate_checkpoint(cfg: ForcepsEvalConfig, progress: bool = True) -> dict[s
         env_shape=env_shape,
         fps=cfg.env.fps,
         device=cfg.policy.device,
+        use_amp=bool(use_amp),
         progress=progress,
         torch_threads=cfg.eval.torch_threads,
     )

@@ -28,7 +28,13 @@ from typing import Any
 
 from lerobot_tairnn import demo, trial_stats
 from lerobot_tairnn.record import scene_mismatch
-from lerobot_tairnn.training_jobs import TrainJob, changed_settings, checkpoint_path, training_complete
+from lerobot_tairnn.training_jobs import (
+    TrainJob,
+    changed_settings,
+    checkpoint_path,
+    dataset_change,
+    training_complete,
+)
 from lerobot_tairnn.trial_stats import AREAS
 
 SUCCESS_TARGET = 0.8  # the study's goal: TAIRNN succeeds in >= 80 % of the trials of every area
@@ -62,6 +68,10 @@ def demo_run_reusable(demo_dir: Path, demos: int, seed: int, config_dir: Path | 
         differences = changed_settings(train_dir, config_path)
         if differences:
             log.info("not reusing %s, trained with other settings (%s)", train_dir, "; ".join(differences))
+            return False
+        changed = dataset_change(train_dir, data)
+        if changed:
+            log.info("not reusing %s: %s", train_dir, changed)
             return False
     return True
 

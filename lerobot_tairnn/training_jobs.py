@@ -2,12 +2,14 @@
 
 On the 2-core CPU this project targets, one lerobot-train does not keep both cores busy (small convolutions
 scale poorly across threads, and video decoding waits on compute), so two models trained side by side with
-one thread each finish the pair sooner than one after the other: 18.5 against 26.3 min in `make demo`
-(benchmarks/bench_parallel_training.py measures the compute part alone). `run_training_jobs` starts every
-unfinished run, gives each an equal share of the cores, writes each run's output to `<train_dir>.log`
-and shows one progress bar per run, read from those logs.
+one thread each finish the pair sooner than one after the other: 12.9 min in `make demo` against 8.5-9.3 min
+for each run alone (benchmarks/bench_parallel_training.py measures the compute part alone). `run_training_jobs`
+starts every unfinished run, gives each an equal share of the cores, writes each run's output to
+`<train_dir>.log`, notes which recording of the dataset it trains on in `<train_dir>.dataset.json`, and shows
+one progress bar per run, read from those logs.
 """
 
+import hashlib
 import json
 import logging
 import os
@@ -107,6 +109,48 @@ def config_differences(wanted: dict, saved: dict, prefix: str = "") -> list[str]
     return differences
 
 
+# A dataset's meta files change whenever its episodes do: info.json holds the counts, stats.json the feature
+# statistics (any new frame moves them), camera_info.json the recorder's seed and the scene's hash.
+FINGERPRINT_FILES = ("info.json", "stats.json", "camera_info.json")
+
+
+def dataset_fingerprint(root: Path) -> str | None:
+    """sha256 over the dataset's meta files (FINGERPRINT_FILES); None when `root` holds no dataset."""
+    meta = Path(root) / "meta"
+    if not (meta / "info.json").is_file():
+        return None
+    digest = hashlib.sha256()
+    for name in FINGERPRINT_FILES:
+        path = meta / name
+        digest.update(name.encode() + b"\0" + (path.read_bytes() if path.is_file() else b"") + b"\0")
+    return digest.hexdigest()
+
+
+def trained_on_path(train_dir: Path) -> Path:
+    """Where a run notes the dataset it was started on (beside the run: lerobot-train owns `train_dir`)."""
+    return Path(f"{train_dir}.dataset.json")
+
+
+def dataset_change(train_dir: Path, data_root: Path) -> str | None:
+    """Why the run at `train_dir` no longer matches the dataset at `data_root` (None when it does, when it has
+    no checkpoint, or when it predates `<train_dir>.dataset.json`: that is logged and the run is trusted)."""
+    if last_checkpoint_step(train_dir) is None:
+        return None
+    note = trained_on_path(train_dir)
+    if not note.is_file():
+        log.warning(
+            "%s does not say which recording of %s it was trained on: reused as it is", train_dir, data_root
+        )
+        return None
+    trained_on = json.loads(note.read_text())
+    now = dataset_fingerprint(data_root)
+    if trained_on.get("fingerprint") == now:
+        return None
+    if now is None:
+        return f"the dataset it was trained on is no longer at {data_root}"
+    return f"the dataset at {data_root} was recorded again after the run started"
+
+
 def changed_settings(train_dir: Path, config_path: Path) -> list[str]:
     """What `config_path` now sets differently from what the run at `train_dir` was trained with (empty
     when it has no checkpoint yet)."""
@@ -145,6 +189,12 @@ class TrainJob:
                 + f"). Delete {train_dir} to train {self.model} again with the new settings (or pass "
                 "--force, which redoes every stage), or restore the config to reuse the run."
             )
+        changed = dataset_change(train_dir, self.data_root)
+        if changed:
+            raise ValueError(
+                f"{train_dir} cannot be reused: {changed}. Delete {train_dir} to train {self.model} on the "
+                "dataset as it is now (or pass --force, which redoes every stage)."
+            )
         if training_complete(train_dir, self.config_path):
             log.info("%s already trained at %s: reused", self.model, checkpoint_path(train_dir))
             return None
@@ -155,6 +205,11 @@ class TrainJob:
         if train_dir.exists():  # a run killed before its first checkpoint: start over
             shutil.rmtree(train_dir)
         train_dir.parent.mkdir(parents=True, exist_ok=True)
+        trained_on_path(train_dir).write_text(
+            json.dumps(
+                {"dataset_root": str(self.data_root), "fingerprint": dataset_fingerprint(self.data_root)}
+            )
+        )
         return [
             console_script("lerobot-train"),
             f"--config_path={self.config_path}",

@@ -44,6 +44,8 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
         assert table["model"] == model
         assert set(table["areas"]) == {"I", "II", "III", "IV", "V"}
         assert table["overall"]["n"] == 5
+        # the quick presets train with use_amp; the evaluator follows the checkpoint, as lerobot-eval does
+        assert json.loads((out / model / "run_info.json").read_text())["use_amp"] is True
     for figure in (
         "fig5_trajectories.png",
         "fig6_distance.png",

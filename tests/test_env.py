@@ -1,6 +1,8 @@
 """Behaviour of the gym_forceps environment (real MuJoCo physics and EGL rendering)."""
 
+import json
 import os
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -146,6 +148,31 @@ def test_a_pushed_sphere_stops_near_where_the_push_left_it(env):
     for _ in range(80):
         env.step(np.r_[tip + [0.0, 0.0, 0.05], quat].astype(np.float32))
     assert np.linalg.norm(env.sphere_position()[:2] - released[:2]) < 0.03
+
+
+def test_a_jaw_pinching_the_sphere_on_the_mat_pushes_it_at_the_tools_pace():
+    # A policy's recorded rollout in which the open right jaw presses the sphere against the mat with the
+    # tool almost still (tip ~5 mm above the mat). With stiff sphere contacts the solver cleared the overlap
+    # in a few substeps and shot the sphere off at 1.1 m/s (60 mm per control step) to 14 cm away.
+    replay = json.loads((Path(__file__).parent / "fixtures" / "pinch_actions.json").read_text())
+    env = ForcepsEnv(distractors=replay["distractors"])
+    try:
+        env.reset(seed=replay["seed"], options={"initial_area": replay["initial_area"]})
+        start = env.sphere_position()
+        spheres, tips = [start], [env.tool_tip_pose()[:3]]
+        for action in replay["actions"]:
+            env.step(np.asarray(action, dtype=np.float32))
+            spheres.append(env.sphere_position())
+            tips.append(env.tool_tip_pose()[:3])
+    finally:
+        env.close()
+    spheres, tips = np.array(spheres), np.array(tips)
+    touched = np.linalg.norm(tips - start, axis=1).min()
+    assert touched < C.SPHERE_RADIUS  # the replay does reach into the sphere
+    sphere_step = np.linalg.norm(np.diff(spheres, axis=0), axis=1).max()
+    tool_step = np.linalg.norm(np.diff(tips, axis=0), axis=1).max()
+    assert sphere_step < tool_step + 0.005, (sphere_step, tool_step)
+    assert np.linalg.norm(spheres[-1] - start) < 0.04
 
 
 def test_info_every_step_reward_and_min_distance(env):

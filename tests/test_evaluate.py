@@ -24,6 +24,7 @@ class ScriptedMover:
         self.last_attention = None
         self.resets = 0
         self.batch_sizes = []
+        self.autocast = set()
 
     def reset(self):
         self.resets += 1
@@ -33,6 +34,7 @@ class ScriptedMover:
         assert batch["observation.image"].shape[1:] == (3, 64, 64)
         b = state.shape[0]
         self.batch_sizes.append(b)
+        self.autocast.add(torch.is_autocast_enabled("cpu"))
         action = state.clone()
         action[:, :3] += self.delta
         maps = torch.rand(b, self.k, *self.map_hw)
@@ -261,8 +263,11 @@ def test_cli_flags_parse():
             "--seed=3",
             "--save_frames=true",
             "--policy.device=cpu",
+            "--policy.use_amp=false",
         ],
     )
+    assert cfg.policy.use_amp is False
+    assert draccus.parse(evaluate.ForcepsEvalConfig, args=["--policy.path=x"]).policy.use_amp is None
     assert (cfg.policy.path, cfg.eval.trials_per_area, cfg.env.distractors) == ("x", 2, "strong")
     assert (cfg.env.steps, cfg.seed, cfg.save_frames, str(cfg.output_dir)) == (7, 3, True, "o")
 
@@ -287,6 +292,7 @@ def test_evaluator_loop_on_real_env(tmp_path):
         progress=False,
     )
     assert policy.resets == 1 and set(policy.batch_sizes) == {5} and len(policy.batch_sizes) == steps
+    assert policy.autocast == {False}
     saved = json.loads((tmp_path / "table1.json").read_text())
     assert saved["model"] == "sarnn" and saved["checkpoint"] == "stand-in"
     assert [t["area"] for t in saved["trials"]] == list(AREAS)
@@ -305,16 +311,20 @@ def test_evaluator_loop_on_real_env(tmp_path):
         curve = [trial["initial_distance_mm"], *trial["distance_mm"]]
         assert trial["min_distance_mm"] == pytest.approx(min(curve), abs=1e-3)
     # same seed -> same initial conditions, whatever the model
+    still = ScriptedMover(delta=(0.0, 0.0, 0.0))
     again = evaluate.evaluate_policy(
-        ScriptedMover(delta=(0.0, 0.0, 0.0)),
+        still,
         tmp_path / "other",
         model="tairnn",
         checkpoint="x",
         steps=2,
         trials_per_area=1,
         seed=0,
+        use_amp=True,
         progress=False,
     )
+    assert still.autocast == {True}  # a use_amp checkpoint runs under autocast, as in lerobot-eval
+    assert json.loads((tmp_path / "other" / "run_info.json").read_text())["use_amp"] is True
     for a, b in zip(table["trials"], again["trials"], strict=True):
         assert a["seed"] == b["seed"] and a["sphere_position_m"] == b["sphere_position_m"]
         assert a["initial_tool_tip_m"] == b["initial_tool_tip_m"]

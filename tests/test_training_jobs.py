@@ -6,8 +6,16 @@ import shutil
 from pathlib import Path
 
 import pytest
+from gym_forceps.env import scene_sha256
 
-from lerobot_tairnn.training_jobs import TrainJob, read_progress, resolved_train_config, run_training_jobs
+from lerobot_tairnn.training_jobs import (
+    TrainJob,
+    dataset_fingerprint,
+    read_progress,
+    resolved_train_config,
+    run_training_jobs,
+    trained_on_path,
+)
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
@@ -74,6 +82,39 @@ def test_a_finished_run_is_reused_only_while_its_config_is_unchanged(tmp_path):
     assert (job.train_dir / "checkpoints" / "last" / "pretrained_model" / "config.json").is_file()
 
 
+def fake_dataset(root: Path, frames: int) -> None:
+    (root / "meta").mkdir(parents=True, exist_ok=True)
+    (root / "meta" / "info.json").write_text(json.dumps({"total_episodes": 1, "total_frames": frames}))
+    (root / "meta" / "stats.json").write_text(json.dumps({"observation.state": {"mean": [0.1 * frames]}}))
+
+
+def test_a_finished_run_is_reused_only_on_the_recording_it_was_trained_on(tmp_path, caplog):
+    config_path = CONFIGS / "train_sarnn_quick.json"
+    data = tmp_path / "data"
+    fake_dataset(data, frames=140)
+    job = TrainJob("sarnn", data, tmp_path / "train" / "sarnn", config_path, "local/x")
+    command = job.command()
+    assert command[0].endswith("lerobot-train")  # a fresh run notes the recording it starts on
+    assert json.loads(trained_on_path(job.train_dir).read_text())["fingerprint"] == dataset_fingerprint(data)
+    fake_finished_run(job.train_dir, resolved_train_config(config_path))
+    assert job.command() is None
+
+    fake_dataset(data, frames=150)  # recorded again, e.g. after `lerobot-tairnn-record` with other episodes
+    with pytest.raises(
+        ValueError, match=r"was recorded again after the run started\. Delete .*sarnn to train"
+    ):
+        job.command()
+    assert (job.train_dir / "checkpoints" / "last" / "pretrained_model" / "config.json").is_file()
+    shutil.rmtree(data)
+    with pytest.raises(ValueError, match="no longer at"):
+        job.command()
+
+    trained_on_path(job.train_dir).unlink()  # a run from before the note: trusted, with a warning
+    with caplog.at_level("WARNING"):
+        assert job.command() is None
+    assert "does not say which recording" in caplog.text
+
+
 def test_the_study_reuses_the_demo_runs_only_while_their_settings_match(tmp_path, monkeypatch):
     from lerobot_tairnn import demo, study
 
@@ -86,6 +127,14 @@ def test_the_study_reuses_the_demo_runs_only_while_their_settings_match(tmp_path
     stale["policy"]["augmentation"]["state_noise_std"] = 0.05
     shutil.rmtree(tmp_path / "train" / "sarnn")
     fake_finished_run(tmp_path / "train" / "sarnn", stale)
+    assert not study.demo_run_reusable(tmp_path, 15, seed=0, config_dir=None)
+
+    shutil.rmtree(tmp_path / "train" / "sarnn")
+    fake_finished_run(tmp_path / "train" / "sarnn", resolved_train_config(demo.train_config_path("sarnn")))
+    fake_dataset(tmp_path / "data", frames=140)
+    trained_on_path(tmp_path / "train" / "sarnn").write_text(
+        json.dumps({"fingerprint": "an older recording"})
+    )
     assert not study.demo_run_reusable(tmp_path, 15, seed=0, config_dir=None)
 
 
@@ -103,15 +152,25 @@ def test_the_study_copies_the_demos_evaluation_only_when_made_with_its_settings(
         "trials_per_area": 10,
         "seed": 0,
         "steps": 100,
+        "use_amp": False,
+        "scene_sha256": "0" * 64,
     }
     (demo_eval / "run_info.json").write_text(json.dumps(run))
     settings = (checkpoint, "paper", 10, 0, 100)
+    eval_dir = tmp_path / "study" / "sarnn-15demos-paper"
+    assert not study.adopt_demo_evaluation(demo_eval, eval_dir, *settings)  # made on another scene
+    run["scene_sha256"] = scene_sha256()
+    checkpoint.mkdir(parents=True)
+    (checkpoint / "config.json").write_text(json.dumps({"type": "sarnn", "use_amp": True}))
+    (demo_eval / "run_info.json").write_text(json.dumps(run))
+    assert not study.adopt_demo_evaluation(demo_eval, eval_dir, *settings)  # fp32, the checkpoint says amp
+    run["use_amp"] = True
+    (demo_eval / "run_info.json").write_text(json.dumps(run))
 
     other_eval = tmp_path / "study" / "sarnn-15demos-paper-3trials"
     assert not study.adopt_demo_evaluation(demo_eval, other_eval, checkpoint, "paper", 3, 0, 100)
     assert not other_eval.exists()
 
-    eval_dir = tmp_path / "study" / "sarnn-15demos-paper"
     assert study.adopt_demo_evaluation(demo_eval, eval_dir, *settings)
     assert json.loads((eval_dir / "run_info.json").read_text()) == run
     assert (eval_dir / "table1.json").is_file() and not (eval_dir / "frames").exists()

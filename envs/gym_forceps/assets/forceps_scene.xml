@@ -64,9 +64,14 @@
     <body name="sphere" pos="0 0 0.01">
       <freejoint name="sphere"/>
       <!-- Rolling friction (condim 6; a contact takes the larger of its two geoms' values): a silicone sphere
-           on a soft mat stops within about 2 cm of a push. Without it a nudge sent the sphere metres away. -->
+           on a soft mat stops within about 2 cm of a push. Without it a nudge sent the sphere metres away.
+           Soft contacts (solref time constant 0.03 s, and solmix so this geom's solref governs every contact it
+           is in): with the scene's stiff 0.004 s default, a jaw pinching the sphere against the mat resolved
+           the overlap within a few substeps and shot the sphere off at up to 1.1 m/s while the tool was
+           still (5 of 300 evaluation trials; it then lay up to 16 cm away). Now it is pushed out at the
+           speed of the tool, rests 0.6 mm deep in the mat and is still held through lift and carry. -->
       <geom name="sphere" type="sphere" size="0.010" mass="0.0046" material="sphere" condim="6"
-            friction="1.2 0.02 0.005"/>
+            friction="1.2 0.02 0.005" solref="0.03 1" solmix="1000"/>
     </body>
 
     <body name="tool_target" mocap="true" pos="0 0 0.06" quat="0.772 -0.218 0.162 -0.574"/>
