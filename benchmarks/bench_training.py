@@ -4,12 +4,15 @@
     python benchmarks/bench_training.py --quick    # fewer repeats
 
 Prints, measured side by side in one run (the machines are shared and noisy: compare ratios):
-- the fp32 matmul peak (GFLOP/s) of a large square matmul, and the bfloat16 one;
+- the fp32 matmul peak (GFLOP/s) of a large square matmul, and the bfloat16 one; the fp32 peak is measured
+  again just before every training row and that row's share of it is printed beside it (other jobs on a
+  shared machine move both together);
 - training frames/s and achieved GFLOP/s (forward + backward convolutions and matmuls counted by
   torch.utils.flop_counter) for both models on the reference SARNN shapes (58x58 maps, strides 1,1,1) and on
   the quick preset (14x14 maps, strides 2,2,1), for a few encoder batch shapes (`encoder_chunk_frames`), in
   fp32 and in bfloat16 autocast (`--policy.use_amp=true`);
-- `select_action` latency (processors excluded) at batch 1: median and p95 in ms.
+- `select_action` latency (processors excluded) at batch 1: median and p95 in ms, in fp32 and under the
+  bfloat16 autocast both evaluators use for a `use_amp` checkpoint.
 Synthetic batches shaped like the recorded data (64x64, k = 6, 7-D state), so no dataset is needed.
 """
 
@@ -89,16 +92,18 @@ def training_speed(policy, batch_size: int, steps: int, repeats: int, amp: bool)
     return batch_size * steps / best, flops / best / 1e9
 
 
-def action_latency_ms(policy, calls: int) -> tuple[float, float]:
+def action_latency_ms(policy, calls: int, amp: bool = False) -> tuple[float, float]:
     policy.eval()
     obs = {"observation.image": torch.rand(1, 3, 64, 64), "observation.state": torch.rand(1, 7) * 2 - 1}
-    for _ in range(20):
-        policy.select_action(obs)
     times = []
-    for _ in range(calls):
-        start = time.perf_counter()
-        policy.select_action(obs)
-        times.append((time.perf_counter() - start) * 1e3)
+    # select_action runs under no_grad itself; the autocast is what lerobot-eval adds for use_amp.
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
+        for _ in range(20):
+            policy.select_action(obs)
+        for _ in range(calls):
+            start = time.perf_counter()
+            policy.select_action(obs)
+            times.append((time.perf_counter() - start) * 1e3)
     times.sort()
     return statistics.median(times), times[int(0.95 * len(times))]
 
@@ -113,7 +118,7 @@ def main() -> None:
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     peak = matmul_peak_gflops()
-    print(f"fp32 matmul peak: {peak:.1f} GFLOP/s (the reference for 'of peak' below)")
+    print(f"fp32 matmul peak: {peak:.1f} GFLOP/s (again before every row below: 'peak')")
     print(f"bf16 matmul peak: {matmul_peak_gflops(dtype=torch.bfloat16):.1f} GFLOP/s\n")
 
     presets = {
@@ -126,7 +131,7 @@ def main() -> None:
     }
     print(
         f"{'shapes':<58} {'model':<7} {'chunk':>5} {'precision':>10} {'frames/s':>9} {'GFLOP/s':>8} "
-        f"{'of peak':>8}"
+        f"{'peak':>6} {'of peak':>8}"
     )
     for label, preset in presets.items():
         for name in ("sarnn", "tairnn"):
@@ -138,24 +143,26 @@ def main() -> None:
                         sequence_length=preset["sequence_length"],
                         encoder_chunk_frames=chunk,
                     )
+                    row_peak = matmul_peak_gflops(repeats=5)
                     fps, gflops = training_speed(
                         policy, preset["batch_size"], preset["sequence_length"], repeats, amp
                     )
                     precision = "bf16 amp" if amp else "fp32"
                     print(
                         f"{label:<58} {name:<7} {chunk:>5} {precision:>10} {fps:>9.0f} {gflops:>8.1f} "
-                        f"{gflops / peak:>7.0%}",
+                        f"{row_peak:>6.0f} {gflops / row_peak:>7.0%}",
                         flush=True,
                     )
     print()
     for strides in ((2, 2, 1), (1, 1, 1)):
         for name in ("sarnn", "tairnn"):
-            median, p95 = action_latency_ms(
-                make_policy(name, encoder_strides=strides), 100 if args.quick else 300
-            )
-            print(
-                f"select_action batch 1, {name:<6} strides {strides}: median {median:.2f} ms, p95 {p95:.2f} ms"
-            )
+            policy = make_policy(name, encoder_strides=strides)
+            for amp in (False, True):
+                median, p95 = action_latency_ms(policy, 100 if args.quick else 300, amp)
+                print(
+                    f"select_action batch 1, {name:<6} strides {strides} {'bf16 amp' if amp else 'fp32':>8}: "
+                    f"median {median:.2f} ms, p95 {p95:.2f} ms"
+                )
 
 
 if __name__ == "__main__":

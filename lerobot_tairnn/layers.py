@@ -12,7 +12,9 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
-# The reference SARNN uses LeakyReLU(0.3) after every layer.
+# The reference SARNN uses LeakyReLU(0.3) after every layer. In place: nothing else reads a convolution's
+# output and its backward needs only the result (slope > 0); measured 1.10x (fp32) and 1.04x (bf16) faster
+# training on the reference shapes, 1.00-1.03x on the quick ones.
 NEGATIVE_SLOPE = 0.3
 
 
@@ -105,7 +107,7 @@ class ConvEncoder(nn.Module):
         for c_in, c_out, stride in zip(channels[:-1], channels[1:], strides, strict=True):
             kernel, padding = conv_geometry(stride)
             conv = nn.Conv2d(c_in, c_out, kernel, stride, padding, padding_mode=padding_mode)
-            layers += [conv, nn.LeakyReLU(NEGATIVE_SLOPE)]
+            layers += [conv, nn.LeakyReLU(NEGATIVE_SLOPE, inplace=True)]
         self.net = nn.Sequential(*layers)
 
     def forward(self, image: Tensor) -> Tensor:
@@ -179,7 +181,10 @@ class ImageDecoder(nn.Module):
         layers: list[nn.Module] = []
         for c_in, c_out, stride in zip(channels[:-1], channels[1:], reversed(strides), strict=True):
             kernel, padding = conv_geometry(stride)
-            layers += [nn.ConvTranspose2d(c_in, c_out, kernel, stride, padding), nn.LeakyReLU(NEGATIVE_SLOPE)]
+            layers += [
+                nn.ConvTranspose2d(c_in, c_out, kernel, stride, padding),
+                nn.LeakyReLU(NEGATIVE_SLOPE, inplace=True),
+            ]
         self.net = nn.Sequential(*layers)
 
     def forward(self, weighted_features: Tensor) -> Tensor:
