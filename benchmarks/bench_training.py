@@ -5,8 +5,8 @@
 
 Prints, measured side by side in one run (the machines are shared and noisy: compare ratios):
 - the fp32 matmul peak (GFLOP/s) of a large square matmul, and the bfloat16 one; the fp32 peak is measured
-  again just before every training row and that row's share of it is printed beside it (other jobs on a
-  shared machine move both together);
+  again before every training row ('peak'), and each row's share is taken of the best peak of the whole run
+  (a row measured while other jobs held the shared cores shows a low peak beside it);
 - training frames/s and achieved GFLOP/s (forward + backward convolutions and matmuls counted by
   torch.utils.flop_counter) for both models on the reference SARNN shapes (58x58 maps, strides 1,1,1) and on
   the quick preset (14x14 maps, strides 2,2,1), for a few encoder batch shapes (`encoder_chunk_frames`), in
@@ -129,10 +129,9 @@ def main() -> None:
             encoder_strides=(2, 2, 1), sequence_length=48, batch_size=8, chunks=(0, 64, 128)
         ),
     }
-    print(
-        f"{'shapes':<58} {'model':<7} {'chunk':>5} {'precision':>10} {'frames/s':>9} {'GFLOP/s':>8} "
-        f"{'peak':>6} {'of peak':>8}"
-    )
+    header = f"{'shapes':<58} {'model':<7} {'chunk':>5} {'precision':>10} {'frames/s':>9} {'GFLOP/s':>8} {'peak':>6}"
+    print(header)
+    rows = []
     for label, preset in presets.items():
         for name in ("sarnn", "tairnn"):
             for chunk in preset["chunks"]:
@@ -144,15 +143,18 @@ def main() -> None:
                         encoder_chunk_frames=chunk,
                     )
                     row_peak = matmul_peak_gflops(repeats=5)
+                    peak = max(peak, row_peak)
                     fps, gflops = training_speed(
                         policy, preset["batch_size"], preset["sequence_length"], repeats, amp
                     )
                     precision = "bf16 amp" if amp else "fp32"
-                    print(
-                        f"{label:<58} {name:<7} {chunk:>5} {precision:>10} {fps:>9.0f} {gflops:>8.1f} "
-                        f"{row_peak:>6.0f} {gflops / row_peak:>7.0%}",
-                        flush=True,
-                    )
+                    row = f"{label:<58} {name:<7} {chunk:>5} {precision:>10} {fps:>9.0f} {gflops:>8.1f}"
+                    rows.append((row, gflops))
+                    print(f"{row} {row_peak:>6.0f}", flush=True)
+    print(f"\nShare of the best fp32 matmul peak of this run, {peak:.1f} GFLOP/s:")
+    print(f"{header[:-7]} {'of peak':>8}")
+    for row, gflops in rows:
+        print(f"{row} {gflops / peak:>7.0%}")
     print()
     for strides in ((2, 2, 1), (1, 1, 1)):
         for name in ("sarnn", "tairnn"):

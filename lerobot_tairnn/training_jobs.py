@@ -2,7 +2,7 @@
 
 On the 2-core CPU this project targets, one lerobot-train does not keep both cores busy (small convolutions
 scale poorly across threads, and video decoding waits on compute), so two models trained side by side with
-one thread each finish the pair sooner than one after the other: 12.9 min in `make demo` against 8.5-9.3 min
+one thread each finish the pair sooner than one after the other: 12.0-12.9 min in `make demo` against 8.5-9.3 min
 for each run alone (benchmarks/bench_parallel_training.py measures the compute part alone). `run_training_jobs`
 starts every unfinished run, gives each an equal share of the cores, writes each run's output to
 `<train_dir>.log`, notes which recording of the dataset it trains on in `<train_dir>.dataset.json`, and shows
