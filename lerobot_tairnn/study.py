@@ -28,13 +28,7 @@ from typing import Any
 
 from lerobot_tairnn import demo, trial_stats
 from lerobot_tairnn.record import scene_mismatch
-from lerobot_tairnn.training_jobs import (
-    TrainJob,
-    changed_settings,
-    checkpoint_path,
-    dataset_change,
-    training_complete,
-)
+from lerobot_tairnn.training_jobs import TrainJob, checkpoint_path, training_complete
 from lerobot_tairnn.trial_stats import AREAS
 
 SUCCESS_TARGET = 0.8  # the study's goal: TAIRNN succeeds in >= 80 % of the trials of every area
@@ -65,13 +59,9 @@ def demo_run_reusable(demo_dir: Path, demos: int, seed: int, config_dir: Path | 
         train_dir, config_path = Path(demo_dir) / "train" / m, demo.train_config_path(m, config_dir)
         if not training_complete(train_dir, config_path):
             return False
-        differences = changed_settings(train_dir, config_path)
-        if differences:
-            log.info("not reusing %s, trained with other settings (%s)", train_dir, "; ".join(differences))
-            return False
-        changed = dataset_change(train_dir, data)
-        if changed:
-            log.info("not reusing %s: %s", train_dir, changed)
+        problem = TrainJob(m, data, train_dir, config_path, repo_id="").reuse_problem()
+        if problem:
+            log.info("not reusing the demo's run: %s", problem)
             return False
     return True
 

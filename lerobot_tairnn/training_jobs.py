@@ -174,16 +174,13 @@ class TrainJob:
     def log_path(self) -> Path:
         return Path(f"{self.train_dir}.log")
 
-    def command(self, force: bool = False) -> list[str] | None:
-        """The lerobot-train command still needed (a resume for a partial run), None when it is done."""
+    def reuse_problem(self) -> str | None:
+        """Why the run already at `train_dir` must not be reused or resumed, with the fix (None when it may,
+        or when there is none): other settings than the config now holds, or another recording of the data."""
         train_dir = Path(self.train_dir)
-        if not Path(self.config_path).is_file():
-            raise FileNotFoundError(f"train config {self.config_path} not found")
-        if force and train_dir.exists():
-            shutil.rmtree(train_dir)
         differences = changed_settings(train_dir, self.config_path)
         if differences:
-            raise ValueError(
+            return (
                 f"{train_dir} was trained with other settings than {self.config_path} now holds ("
                 + "; ".join(differences)
                 + f"). Delete {train_dir} to train {self.model} again with the new settings (or pass "
@@ -191,10 +188,22 @@ class TrainJob:
             )
         changed = dataset_change(train_dir, self.data_root)
         if changed:
-            raise ValueError(
+            return (
                 f"{train_dir} cannot be reused: {changed}. Delete {train_dir} to train {self.model} on the "
                 "dataset as it is now (or pass --force, which redoes every stage)."
             )
+        return None
+
+    def command(self, force: bool = False) -> list[str] | None:
+        """The lerobot-train command still needed (a resume for a partial run), None when it is done."""
+        train_dir = Path(self.train_dir)
+        if not Path(self.config_path).is_file():
+            raise FileNotFoundError(f"train config {self.config_path} not found")
+        if force and train_dir.exists():
+            shutil.rmtree(train_dir)
+        problem = self.reuse_problem()
+        if problem:
+            raise ValueError(problem)
         if training_complete(train_dir, self.config_path):
             log.info("%s already trained at %s: reused", self.model, checkpoint_path(train_dir))
             return None
