@@ -26,6 +26,7 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor, nn
 
 from lerobot_tairnn.augment import AugmentationConfig, augment_images
+from lerobot_tairnn.cpu_memory import keep_freed_memory
 from lerobot_tairnn.layers import (
     ConvEncoder,
     HeatmapGenerator,
@@ -79,6 +80,10 @@ class PredictiveRNNConfig(PreTrainedConfig):
         optimizer_grad_clip_norm: gradient norm clip applied by lerobot-train (0 disables).
         scheduler_warmup_steps: None keeps a constant learning rate; an int selects linear warm-up over that
             many steps followed by cosine annealing to zero at the end of training.
+        keep_freed_cpu_memory: on a CPU, have glibc's malloc keep the memory a training step frees for the
+            next step instead of returning it to the OS, which makes the next step page-fault its activations
+            in again (`lerobot_tairnn.cpu_memory`; 1.1-1.3x faster steps here). Process-wide; the process
+            keeps its peak memory. No effect off Linux/glibc or on other devices.
         use_amp (LeRobot's own field): train and evaluate in autocast. On a CPU that is bfloat16, which the
             convolutions take (the time goes there) while the soft-argmax, attention logits, LSTM and heads
             stay in fp32 (`layers.in_float32`). The quick preset sets it; on a CPU without bfloat16
@@ -123,6 +128,7 @@ class PredictiveRNNConfig(PreTrainedConfig):
     optimizer_weight_decay: float = 0.0
     optimizer_grad_clip_norm: float = 10.0
     scheduler_warmup_steps: int | None = None
+    keep_freed_cpu_memory: bool = True
 
     def __post_init__(self):
         super().__post_init__()
@@ -410,6 +416,8 @@ class PredictiveRNNPolicy(PreTrainedPolicy):
     ):
         super().__init__(config)
         config.validate_features()
+        if config.keep_freed_cpu_memory and config.device == "cpu":
+            keep_freed_memory()
         stats = dataset_stats or {}
         state_dim = config.robot_state_feature.shape[0]
         action_dim = config.action_feature.shape[0]
