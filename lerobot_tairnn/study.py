@@ -3,8 +3,9 @@
     python -m lerobot_tairnn.study [--output_dir outputs/study] [--demos 15 45 135] [--trials_per_area 10]
 
 For each demonstration count N, records N expert episodes (distractors `paper`, the same seed base, so the
-smaller datasets are prefixes of the larger ones), trains each model once on them with the quick configs,
-and evaluates it under distractors none / paper / strong:
+smaller datasets are prefixes of the larger ones), trains each model once on them with the quick configs
+(for more steps the more demonstrations there are: `training_steps`, `--steps_growth`), and evaluates it
+under distractors none / paper / strong:
 
     <out>/data/forceps<N>/                           the datasets
     <out>/train/<model>-<N>demos/                    the training runs
@@ -21,6 +22,7 @@ import argparse
 import datetime as dt
 import json
 import logging
+import math
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
@@ -28,21 +30,46 @@ from typing import Any
 
 from lerobot_tairnn import demo, trial_stats
 from lerobot_tairnn.record import scene_mismatch
-from lerobot_tairnn.training_jobs import TrainJob, checkpoint_path, training_complete
+from lerobot_tairnn.training_jobs import TrainJob, checkpoint_path, configured_steps, training_complete
 from lerobot_tairnn.trial_stats import AREAS
 
 SUCCESS_TARGET = 0.8  # the study's goal: TAIRNN succeeds in >= 80 % of the trials of every area
 
+# With the preset's fixed steps, 135 demonstrations get a ninth of the passes over the data that 15 get (under
+# one epoch), and TAIRNN trained twice as long on them came 6.9 mm closer (README). Steps grow by half the
+# preset's for every tripling of the data instead (15 / 45 / 135 -> 1,500 / 2,250 / 3,000), what make study's
+# 90 minutes allow.
+BASE_DEMOS = 15
+STEPS_GROWTH_PER_TRIPLING = 0.5
+
 log = logging.getLogger("lerobot_tairnn.study")
+
+
+def training_steps(preset_steps: int, demos: int, growth: float = STEPS_GROWTH_PER_TRIPLING) -> int:
+    """Optimiser steps for `demos` demonstrations: the preset's at BASE_DEMOS or fewer, then `growth` times
+    the preset's more for every tripling of the data (rounded to 50)."""
+    if demos <= BASE_DEMOS:
+        return preset_steps
+    factor = 1 + growth * math.log(demos / BASE_DEMOS, 3)
+    return int(round(preset_steps * factor / 50) * 50)
+
+
+def study_training_steps(config_path: Path, demos: int, growth: float) -> int | None:
+    """The steps a study run on `demos` demonstrations trains with the config at `config_path` (None: the
+    config leaves LeRobot's default, which is kept)."""
+    preset = configured_steps(config_path)
+    return None if preset is None else training_steps(preset, demos, growth)
 
 
 def run_name(model: str, demos: int, distractors: str) -> str:
     return f"{model}-{demos}demos-{distractors}"
 
 
-def demo_run_reusable(demo_dir: Path, demos: int, seed: int, config_dir: Path | None) -> bool:
+def demo_run_reusable(
+    demo_dir: Path, demos: int, seed: int, config_dir: Path | None, steps: dict[str, int] | None = None
+) -> bool:
     """Whether `make demo` already recorded `demos` episodes with this seed and trained both models with the
-    settings the configs hold now."""
+    settings the configs hold now (and `steps[model]` optimiser steps, where given)."""
     data = Path(demo_dir) / "data"
     if demo.dataset_episodes(data) != demos:
         return False
@@ -57,9 +84,10 @@ def demo_run_reusable(demo_dir: Path, demos: int, seed: int, config_dir: Path | 
             return False
     for m in demo.MODELS:
         train_dir, config_path = Path(demo_dir) / "train" / m, demo.train_config_path(m, config_dir)
-        if not training_complete(train_dir, config_path):
+        job = TrainJob(m, data, train_dir, config_path, repo_id="", steps=(steps or {}).get(m))
+        if not training_complete(train_dir, config_path, job.steps):
             return False
-        problem = TrainJob(m, data, train_dir, config_path, repo_id="").reuse_problem()
+        problem = job.reuse_problem()
         if problem:
             log.info("not reusing the demo's run: %s", problem)
             return False
@@ -96,6 +124,27 @@ def per_area_success_check(table: dict[str, Any], target: float = SUCCESS_TARGET
     return ok, " / ".join(trial_stats.format_rate(r) for r in rates)
 
 
+def training_steps_text(train_steps: dict[int, dict[str, int | None]]) -> str:
+    """', for 1500 / 2250 / 3000 optimiser steps with 15 / 45 / 135 demos' (per model where they differ)."""
+    if not train_steps:
+        return ""
+    counts = sorted(train_steps)
+    per_model = {m: [train_steps[n].get(m) for n in counts] for m in demo.MODELS}
+    if any(None in steps for steps in per_model.values()):
+        return ""
+    numbers = " / ".join(map(str, counts))
+    if len({tuple(steps) for steps in per_model.values()}) == 1:
+        steps = " / ".join(map(str, next(iter(per_model.values()))))
+        return f", for {steps} optimiser steps with {numbers} demonstrations"
+    return (
+        ", for "
+        + "; ".join(
+            f"{m.upper()} {' / '.join(map(str, steps))} optimiser steps" for m, steps in per_model.items()
+        )
+        + f" with {numbers} demonstrations"
+    )
+
+
 def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTimer, settings: dict) -> Path:
     """`<out>/report.md` from the evaluations in `rows` (dicts with model, demos, distractors, table)."""
     from lerobot_tairnn.figures import plot_data_efficiency
@@ -122,7 +171,9 @@ def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTime
         f"- Machine: {demo.machine_description()}",
         f"- Demonstrations: {', '.join(map(str, demos_list))} scripted episodes recorded with distractors "
         f"`paper`, seed base {settings['seed']} (smaller datasets are prefixes of larger ones); each model "
-        "trained once per count with configs/train_<model>_quick.json.",
+        "trained once per count with configs/train_<model>_quick.json"
+        + training_steps_text(settings.get("train_steps", {}))
+        + ".",
         f"- Evaluation: 5 areas × {settings['trials_per_area']} trials × {settings['steps']} steps per "
         "disturbance level; identical initial conditions for every model and count.",
         "",
@@ -193,14 +244,25 @@ def run_study(
     demo_dir: Path | None = Path("outputs/demo"),
     config_dir: Path | None = None,
     force: bool = False,
+    steps_growth: float = STEPS_GROWTH_PER_TRIPLING,
 ) -> Path:
-    """The whole `make study` pipeline; returns the report path."""
+    """The whole `make study` pipeline; returns the report path. `steps` is per evaluation trial; the
+    training steps follow `training_steps` with `steps_growth` (0: the presets' steps for every count)."""
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     timer = demo.StageTimer(output_dir)
     rows = []
+    train_steps = {}
     for n in demos:
-        reuse_demo = demo_dir is not None and not force and demo_run_reusable(demo_dir, n, seed, config_dir)
+        train_steps[n] = {
+            m: study_training_steps(demo.train_config_path(m, config_dir), n, steps_growth)
+            for m in demo.MODELS
+        }
+        reuse_demo = (
+            demo_dir is not None
+            and not force
+            and demo_run_reusable(demo_dir, n, seed, config_dir, train_steps[n])
+        )
         if reuse_demo:
             log.info("reusing the demo run in %s for %d demonstrations", demo_dir, n)
             train_dirs = {m: Path(demo_dir) / "train" / m for m in demo.MODELS}
@@ -213,7 +275,14 @@ def run_study(
             )
             train_dirs = {m: output_dir / "train" / f"{m}-{n}demos" for m in demo.MODELS}
             jobs = [
-                TrainJob(m, data_root, train_dirs[m], demo.train_config_path(m, config_dir), repo_id)
+                TrainJob(
+                    m,
+                    data_root,
+                    train_dirs[m],
+                    demo.train_config_path(m, config_dir),
+                    repo_id,
+                    train_steps[n][m],
+                )
                 for m in demo.MODELS
             ]
             timer.run(f"train {n}", lambda jobs=jobs: demo.train_models(jobs, force))
@@ -252,7 +321,7 @@ def run_study(
                         "table": demo.load_json(eval_dir / "table1.json"),
                     }
                 )
-    settings = {"trials_per_area": trials_per_area, "seed": seed, "steps": steps}
+    settings = {"trials_per_area": trials_per_area, "seed": seed, "steps": steps, "train_steps": train_steps}
     report = write_study_report(output_dir, rows, timer, settings)
     log.info("report: %s", report)
     return report
@@ -270,6 +339,13 @@ def main(argv: Sequence[str] | None = None) -> None:
         default=Path("outputs/demo"),
         help="a `make demo` output to reuse for its demonstration count",
     )
+    parser.add_argument(
+        "--steps_growth",
+        type=float,
+        default=STEPS_GROWTH_PER_TRIPLING,
+        help="training steps added per tripling of the demonstrations, as a share of the preset's "
+        "(0.5: 1,500 / 2,250 / 3,000 for 15 / 45 / 135; 0 trains every count for the preset's steps)",
+    )
     demo.add_run_arguments(parser)
     args = parser.parse_args(argv)
     demo.setup_logging()
@@ -284,6 +360,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         args.demo_dir,
         args.config_dir,
         args.force,
+        args.steps_growth,
     )
     print(f"wrote {report}")
 

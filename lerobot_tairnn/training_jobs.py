@@ -64,12 +64,12 @@ def last_checkpoint_step(train_dir: Path) -> int | None:
         return int(steps) if steps is not None else None
 
 
-def training_complete(train_dir: Path, config_path: Path) -> bool:
-    """Whether the run at `train_dir` reached the configured number of steps."""
+def training_complete(train_dir: Path, config_path: Path, steps: int | None = None) -> bool:
+    """Whether the run at `train_dir` reached `steps` (default: the number the config sets)."""
     step = last_checkpoint_step(train_dir)
     if step is None:
         return False
-    wanted = configured_steps(config_path)
+    wanted = steps if steps is not None else configured_steps(config_path)
     if wanted is None:
         wanted = json.loads((checkpoint_path(train_dir) / "train_config.json").read_text()).get("steps", step)
     return step >= int(wanted)
@@ -151,37 +151,47 @@ def dataset_change(train_dir: Path, data_root: Path) -> str | None:
     return f"the dataset at {data_root} was recorded again after the run started"
 
 
-def changed_settings(train_dir: Path, config_path: Path) -> list[str]:
-    """What `config_path` now sets differently from what the run at `train_dir` was trained with (empty
-    when it has no checkpoint yet)."""
+def changed_settings(train_dir: Path, config_path: Path, steps: int | None = None) -> list[str]:
+    """What `config_path` (with `steps` in place of its own, when given) now sets differently from what the
+    run at `train_dir` was trained with (empty when it has no checkpoint yet)."""
     if last_checkpoint_step(train_dir) is None:
         return []
     saved = json.loads((checkpoint_path(train_dir) / "train_config.json").read_text())
-    return config_differences(resolved_train_config(config_path), saved)
+    wanted = resolved_train_config(config_path)
+    if steps is not None:
+        wanted["steps"] = steps
+    return config_differences(wanted, saved)
 
 
 @dataclass
 class TrainJob:
-    """One lerobot-train run: `model` trained on the dataset at `data_root` into `train_dir`."""
+    """One lerobot-train run: `model` trained on the dataset at `data_root` into `train_dir`, for `steps`
+    optimiser steps (None: as many as the config sets)."""
 
     model: str
     data_root: Path
     train_dir: Path
     config_path: Path
     repo_id: str
+    steps: int | None = None
 
     @property
     def log_path(self) -> Path:
         return Path(f"{self.train_dir}.log")
 
+    @property
+    def settings_source(self) -> str:
+        return f"{self.config_path}" + (f" with --steps={self.steps}" if self.steps is not None else "")
+
     def reuse_problem(self) -> str | None:
         """Why the run already at `train_dir` must not be reused or resumed, with the fix (None when it may,
-        or when there is none): other settings than the config now holds, or another recording of the data."""
+        or when there is none): other settings than the config (and `steps`) ask for, or another recording of
+        the data."""
         train_dir = Path(self.train_dir)
-        differences = changed_settings(train_dir, self.config_path)
+        differences = changed_settings(train_dir, self.config_path, self.steps)
         if differences:
             return (
-                f"{train_dir} was trained with other settings than {self.config_path} now holds ("
+                f"{train_dir} was trained with other settings than {self.settings_source} asks for ("
                 + "; ".join(differences)
                 + f"). Delete {train_dir} to train {self.model} again with the new settings (or pass "
                 "--force, which redoes every stage), or restore the config to reuse the run."
@@ -204,7 +214,7 @@ class TrainJob:
         problem = self.reuse_problem()
         if problem:
             raise ValueError(problem)
-        if training_complete(train_dir, self.config_path):
+        if training_complete(train_dir, self.config_path, self.steps):
             log.info("%s already trained at %s: reused", self.model, checkpoint_path(train_dir))
             return None
         if last_checkpoint_step(train_dir) is not None:
@@ -225,6 +235,7 @@ class TrainJob:
             f"--dataset.repo_id={self.repo_id}",
             f"--dataset.root={self.data_root}",
             f"--output_dir={train_dir}",
+            *([f"--steps={self.steps}"] if self.steps is not None else []),
         ]
 
 
@@ -295,7 +306,9 @@ def run_training_jobs(jobs: Sequence[TrainJob], force: bool = False, parallel: i
                 if process.poll() is None:
                     continue
                 running.remove((job, process))
-                if process.returncode != 0 or not training_complete(job.train_dir, job.config_path):
+                if process.returncode != 0 or not training_complete(
+                    job.train_dir, job.config_path, job.steps
+                ):
                     failed.append(job)
                     log.error(
                         "lerobot-train for %s failed (exit %s); its output is in %s:\n%s",

@@ -159,7 +159,9 @@ def test_demo_and_study_reports_from_saved_runs(tmp_path):
         for n in (15, 45)
         for lv in demo.DISTRACTOR_LEVELS
     ]
+    settings["train_steps"] = {15: {"sarnn": 1500, "tairnn": 1500}, 45: {"sarnn": 2250, "tairnn": 2250}}
     report = study.write_study_report(tmp_path / "study", rows, demo.StageTimer(tmp_path / "study"), settings)
     text = report.read_text()
+    assert "quick.json, for 1500 / 2250 optimiser steps with 15 / 45 demonstrations." in text
     assert "| TAIRNN | 45 | paper |" in text and "Every area ≥ 80 %" in text
     assert (tmp_path / "study" / "figures" / "data_efficiency_paper.png").is_file()

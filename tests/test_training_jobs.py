@@ -175,3 +175,51 @@ def test_the_study_copies_the_demos_evaluation_only_when_made_with_its_settings(
     assert json.loads((eval_dir / "run_info.json").read_text()) == run
     assert (eval_dir / "table1.json").is_file() and not (eval_dir / "frames").exists()
     assert not study.adopt_demo_evaluation(demo_eval, eval_dir, *settings)  # already there
+
+
+def test_the_study_trains_longer_the_more_demonstrations():
+    from lerobot_tairnn.study import training_steps
+
+    assert [training_steps(1500, n) for n in (5, 15, 45, 135)] == [1500, 1500, 2250, 3000]
+    assert [training_steps(1500, n, growth=0) for n in (15, 45, 135)] == [1500, 1500, 1500]
+
+
+def test_a_finished_run_is_reused_only_for_the_steps_asked_for(tmp_path):
+    config_path = CONFIGS / "train_sarnn_quick.json"
+    data = tmp_path / "data"
+    fake_dataset(data, frames=140)
+    job = TrainJob("sarnn", data, tmp_path / "train" / "sarnn", config_path, "local/x", steps=3000)
+    assert job.command()[-1] == "--steps=3000"
+    fake_finished_run(job.train_dir, resolved_train_config(config_path))  # stopped at the preset's 1500
+    with pytest.raises(ValueError, match=r"with --steps=3000 asks for \(steps: 1500 -> 3000\)\. Delete"):
+        job.command()
+
+    shutil.rmtree(job.train_dir)
+    trained = resolved_train_config(config_path)
+    trained["steps"] = 3000
+    fake_finished_run(job.train_dir, trained)
+    assert job.command() is None
+
+
+def test_the_study_gives_each_model_the_same_steps_growing_with_the_data(tmp_path, monkeypatch):
+    from lerobot_tairnn import demo, study
+
+    jobs, captured = [], {}
+    monkeypatch.setattr(demo, "record_dataset", lambda *args: "ran")
+    monkeypatch.setattr(demo, "train_models", lambda js, force: jobs.extend(js) or "ran")
+    monkeypatch.setattr(demo, "evaluate_model", lambda *args, **kwargs: "ran")
+    monkeypatch.setattr(demo, "load_json", lambda path: {})
+    monkeypatch.setattr(
+        study, "write_study_report", lambda out, rows, timer, settings: captured.update(settings) or out
+    )
+    study.run_study(tmp_path, demos=(15, 135), levels=("paper",), demo_dir=None)
+    assert {(job.model, job.steps) for job in jobs} == {
+        ("sarnn", 1500),
+        ("tairnn", 1500),
+        ("sarnn", 3000),
+        ("tairnn", 3000),
+    }
+    assert captured["train_steps"] == {
+        15: {"sarnn": 1500, "tairnn": 1500},
+        135: {"sarnn": 3000, "tairnn": 3000},
+    }
