@@ -36,9 +36,9 @@ from lerobot_tairnn.trial_stats import AREAS
 SUCCESS_TARGET = 0.8  # the study's goal: TAIRNN succeeds in >= 80 % of the trials of every area
 
 # With the preset's fixed steps, 135 demonstrations get a ninth of the passes over the data that 15 get (under
-# one epoch), and TAIRNN trained twice as long on them came 6.9 mm closer (README). Steps grow by half the
-# preset's for every tripling of the data instead (15 / 45 / 135 -> 1,500 / 2,250 / 3,000), what make study's
-# 90 minutes allow.
+# one epoch), and TAIRNN trained twice as long on them came 6.9 mm closer (README). Steps grow instead by half
+# the preset's for every tripling of the data (15 / 45 / 135 -> 1,500 / 2,250 / 3,000): as much as make
+# study's 90 minutes allow.
 BASE_DEMOS = 15
 STEPS_GROWTH_PER_TRIPLING = 0.5
 

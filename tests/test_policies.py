@@ -307,3 +307,13 @@ def test_model_card_names_the_policy_and_its_paper(name, monkeypatch):
     card = make(name).generate_model_card("local/forceps15", name, None, None)
     assert f"## {name.upper()}" in card.text
     assert "lerobot" in card.content
+
+
+@pytest.mark.parametrize("native_bf16", [False, True])
+def test_use_amp_warns_only_on_a_cpu_without_bfloat16_instructions(native_bf16, monkeypatch, caplog):
+    for check in ("_is_avx512_bf16_supported", "_is_amx_tile_supported"):
+        monkeypatch.setattr(torch.cpu, check, lambda: native_bf16, raising=False)
+    inputs, outputs = features()
+    with caplog.at_level("WARNING"):
+        SARNNConfig(input_features=inputs, output_features=outputs, device="cpu", use_amp=True)
+    assert ("Pass --policy.use_amp=false" in caplog.text) is not native_bf16
