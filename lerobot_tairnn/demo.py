@@ -164,8 +164,9 @@ def evaluation_complete(
     save_frames: bool,
 ) -> bool:
     """Whether `eval_dir` holds an evaluation of this checkpoint with these settings, newer than it, made on
-    the installed scene with the checkpoint's own `use_amp` (what the evaluator now does by default)."""
-    from gym_forceps.env import scene_sha256
+    the installed scene and constants with the checkpoint's own `use_amp` (what the evaluator now does by
+    default)."""
+    from gym_forceps.env import constants_sha256, scene_sha256
 
     table, info = Path(eval_dir) / "table1.json", Path(eval_dir) / "run_info.json"
     if not (table.is_file() and info.is_file()):
@@ -181,6 +182,8 @@ def evaluation_complete(
         and run.get("steps") == steps
         and run.get("use_amp", False) == use_amp  # evaluations from before the flag ran in fp32
         and run.get("scene_sha256") == scene_sha256()
+        # evaluations from before the constants hash are trusted, as their datasets are (with a warning)
+        and run.get("constants_sha256", constants_sha256()) == constants_sha256()
     )
     weights = Path(checkpoint) / "model.safetensors"
     fresh = not weights.exists() or table.stat().st_mtime >= weights.stat().st_mtime

@@ -202,9 +202,10 @@ def scene_mismatch(root: Path) -> str | None:
 
     A dataset recorded before scene hashes were stored cannot be checked: that is logged, not refused.
     """
-    from gym_forceps.env import scene_sha256
+    from gym_forceps.env import constants_sha256, scene_sha256
 
-    stored = (read_camera_info(root) or {}).get("env", {}).get("scene_sha256")
+    recorded_env = (read_camera_info(root) or {}).get("env", {})
+    stored = recorded_env.get("scene_sha256")
     if stored is None:
         logger.warning(
             "%s does not record which version of the forceps scene it was recorded on (it predates scene "
@@ -218,6 +219,20 @@ def scene_mismatch(root: Path) -> str | None:
             f"it was recorded on another version of the forceps scene (scene_sha256 {stored[:12]}..., the "
             f"installed gym_forceps/assets/forceps_scene.xml is {installed[:12]}...), so its physics or looks "
             "differ from the simulation the policies are evaluated in"
+        )
+    stored_constants = recorded_env.get("constants_sha256")
+    if stored_constants is None:
+        logger.warning(
+            "%s does not record which simulation constants it was recorded with (it predates their hash); if "
+            "gym_forceps/constants.py changed since, record it again.",
+            root,
+        )
+    elif stored_constants != constants_sha256():
+        return (
+            f"it was recorded with other simulation constants (constants_sha256 {stored_constants[:12]}..., "
+            f"the installed gym_forceps/constants.py gives {constants_sha256()[:12]}...): the camera pose, "
+            "workspace, initial areas or sampling ranges differ from the simulation the policies are "
+            "evaluated in"
         )
     return None
 
@@ -563,11 +578,15 @@ def record(cfg: RecordConfig) -> Path:
 
     env = make_env(cfg.env)
     if ds is None:
-        from gym_forceps.env import scene_sha256
+        from gym_forceps.env import constants_sha256, scene_sha256
 
         camera_info = {
             "camera": env.unwrapped.camera_pose(),
-            "env": {**env_settings(cfg), "scene_sha256": scene_sha256()},
+            "env": {
+                **env_settings(cfg),
+                "scene_sha256": scene_sha256(),
+                "constants_sha256": constants_sha256(),
+            },
             "recording": {"seed": cfg.seed, "robot_type": ROBOT_TYPE, "episodes": []},
         }
         ds = LeRobotDataset.create(

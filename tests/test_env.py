@@ -298,3 +298,15 @@ def test_missing_gl_names_the_debian_packages(monkeypatch):
     monkeypatch.setattr(mujoco, "Renderer", broken)
     with pytest.raises(RuntimeError, match="libegl1 libegl-mesa0 libgl1-mesa-dri"):
         e.reset(seed=0)
+
+
+def test_the_constants_hash_follows_the_values(monkeypatch):
+    from gym_forceps.env import constants_sha256
+
+    installed = constants_sha256()
+    assert constants_sha256() == installed and len(installed) == 64
+    monkeypatch.setattr(C, "CAMERA_POS", C.CAMERA_POS + np.array([0.0, 0.0, 0.001]))
+    moved_camera = constants_sha256()
+    monkeypatch.undo()
+    monkeypatch.setattr(C, "AREA_HALF_SIZE", C.AREA_HALF_SIZE * 2)
+    assert len({installed, moved_camera, constants_sha256()}) == 3

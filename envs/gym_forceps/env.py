@@ -1,6 +1,7 @@
 """The forceps environment: a tool tip commanded by absolute poses, seen by a fixed endoscope camera."""
 
 import hashlib
+import json
 import os
 from importlib import resources
 
@@ -34,6 +35,24 @@ def scene_sha256() -> str:
     """SHA-256 of the scene file the env simulates (bodies, masses, friction, contacts, lights). The recorder
     stores it with every dataset, so episodes recorded on another version of the scene are not mixed in."""
     return hashlib.sha256(SCENE_XML.read_bytes()).hexdigest()
+
+
+def constants_sha256() -> str:
+    """SHA-256 of the simulation's constants (`gym_forceps.constants`: camera pose, workspace, initial areas,
+    sampling ranges, success radius), which the scene file does not hold. Stored beside `scene_sha256` with
+    datasets and evaluations; computed from the values, so a comment or layout edit does not change it."""
+
+    def plain(value):
+        if isinstance(value, np.ndarray | np.generic):
+            return value.tolist()
+        if isinstance(value, dict):
+            return {str(k): plain(v) for k, v in value.items()}
+        if isinstance(value, list | tuple):
+            return [plain(v) for v in value]
+        return value
+
+    values = {name: plain(value) for name, value in vars(C).items() if name.isupper()}
+    return hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()
 
 
 class ForcepsEnv(gym.Env):
