@@ -82,8 +82,9 @@ class PredictiveRNNConfig(PreTrainedConfig):
             many steps followed by cosine annealing to zero at the end of training.
         keep_freed_cpu_memory: on a CPU, have glibc's malloc keep the memory a training step frees for the
             next step instead of returning it to the OS, which makes the next step page-fault its activations
-            in again (`lerobot_tairnn.cpu_memory`; 1.1-1.3x faster steps here). Process-wide; the process
-            keeps its peak memory. No effect off Linux/glibc or on other devices.
+            in again (`lerobot_tairnn.cpu_memory`; model steps 1.03-1.36x and lerobot-train steps 1.09x
+            faster here). Process-wide; the process keeps its peak memory. No effect off Linux/glibc or on
+            other devices.
         use_amp (LeRobot's own field): train and evaluate in autocast. On a CPU that is bfloat16, which the
             convolutions take (the time goes there) while the soft-argmax, attention logits, LSTM and heads
             stay in fp32 (`layers.in_float32`). The quick preset sets it; on a CPU without bfloat16
