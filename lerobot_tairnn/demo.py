@@ -166,12 +166,13 @@ def evaluation_complete(
     """Whether `eval_dir` holds an evaluation of this checkpoint with these settings, newer than it, made on
     the installed scene and constants with the checkpoint's own `use_amp` (what the evaluator now does by
     default)."""
-    from gym_forceps.env import constants_sha256, scene_sha256
+    from gym_forceps.env import simulation_hashes
 
     table, info = Path(eval_dir) / "table1.json", Path(eval_dir) / "run_info.json"
     if not (table.is_file() and info.is_file()):
         return False
     run = json.loads(info.read_text())
+    installed = simulation_hashes()
     policy_config = Path(checkpoint) / "config.json"
     use_amp = bool(json.loads(policy_config.read_text()).get("use_amp")) if policy_config.is_file() else False
     same = (
@@ -181,9 +182,9 @@ def evaluation_complete(
         and run.get("seed") == seed
         and run.get("steps") == steps
         and run.get("use_amp", False) == use_amp  # evaluations from before the flag ran in fp32
-        and run.get("scene_sha256") == scene_sha256()
+        and run.get("scene_sha256") == installed["scene_sha256"]
         # evaluations from before the constants hash are trusted, as their datasets are (with a warning)
-        and run.get("constants_sha256", constants_sha256()) == constants_sha256()
+        and run.get("constants_sha256", installed["constants_sha256"]) == installed["constants_sha256"]
     )
     weights = Path(checkpoint) / "model.safetensors"
     fresh = not weights.exists() or table.stat().st_mtime >= weights.stat().st_mtime

@@ -511,7 +511,7 @@ def evaluate_policy(
     Works with any object that has `reset()`, `select_action(batch)` and optionally `last_attention`.
     Returns the table dict.
     """
-    from gym_forceps.env import constants_sha256, scene_sha256
+    from gym_forceps.env import simulation_hashes
 
     from lerobot_tairnn.env_config import ForcepsEnvConfig
 
@@ -582,8 +582,7 @@ def evaluate_policy(
         "batch_size": batch_size,
         "device": device,
         "use_amp": use_amp,
-        "scene_sha256": scene_sha256(),
-        "constants_sha256": constants_sha256(),
+        **simulation_hashes(),
         "wall_s": round(wall_s, 3),
         "trials_per_s": round(len(specs) / wall_s, 4),
         "machine": f"{platform.platform()}, {platform.machine()}, {os.cpu_count()} CPUs",

@@ -220,17 +220,17 @@ def scene_mismatch(root: Path) -> str | None:
             f"installed gym_forceps/assets/forceps_scene.xml is {installed[:12]}...), so its physics or looks "
             "differ from the simulation the policies are evaluated in"
         )
-    stored_constants = recorded_env.get("constants_sha256")
+    stored_constants, installed_constants = recorded_env.get("constants_sha256"), constants_sha256()
     if stored_constants is None:
         logger.warning(
             "%s does not record which simulation constants it was recorded with (it predates their hash); if "
             "gym_forceps/constants.py changed since, record it again.",
             root,
         )
-    elif stored_constants != constants_sha256():
+    elif stored_constants != installed_constants:
         return (
             f"it was recorded with other simulation constants (constants_sha256 {stored_constants[:12]}..., "
-            f"the installed gym_forceps/constants.py gives {constants_sha256()[:12]}...): the camera pose, "
+            f"the installed gym_forceps/constants.py gives {installed_constants[:12]}...): the camera pose, "
             "workspace, initial areas or sampling ranges differ from the simulation the policies are "
             "evaluated in"
         )
@@ -578,15 +578,11 @@ def record(cfg: RecordConfig) -> Path:
 
     env = make_env(cfg.env)
     if ds is None:
-        from gym_forceps.env import constants_sha256, scene_sha256
+        from gym_forceps.env import simulation_hashes
 
         camera_info = {
             "camera": env.unwrapped.camera_pose(),
-            "env": {
-                **env_settings(cfg),
-                "scene_sha256": scene_sha256(),
-                "constants_sha256": constants_sha256(),
-            },
+            "env": {**env_settings(cfg), **simulation_hashes()},
             "recording": {"seed": cfg.seed, "robot_type": ROBOT_TYPE, "episodes": []},
         }
         ds = LeRobotDataset.create(

@@ -30,7 +30,7 @@ from typing import Any
 
 from lerobot_tairnn import demo, trial_stats
 from lerobot_tairnn.record import scene_mismatch
-from lerobot_tairnn.training_jobs import TrainJob, checkpoint_path, configured_steps, training_complete
+from lerobot_tairnn.training_jobs import TrainJob, checkpoint_path, configured_steps
 from lerobot_tairnn.trial_stats import AREAS
 
 SUCCESS_TARGET = 0.8  # the study's goal: TAIRNN succeeds in >= 80 % of the trials of every area
@@ -85,7 +85,7 @@ def demo_run_reusable(
     for m in demo.MODELS:
         train_dir, config_path = Path(demo_dir) / "train" / m, demo.train_config_path(m, config_dir)
         job = TrainJob(m, data, train_dir, config_path, repo_id="", steps=(steps or {}).get(m))
-        if not training_complete(train_dir, config_path, job.steps):
+        if not job.finished():
             return False
         problem = job.reuse_problem()
         if problem:

@@ -179,6 +179,10 @@ class TrainJob:
     def log_path(self) -> Path:
         return Path(f"{self.train_dir}.log")
 
+    def finished(self) -> bool:
+        """Whether the run at `train_dir` reached its steps."""
+        return training_complete(self.train_dir, self.config_path, self.steps)
+
     @property
     def settings_source(self) -> str:
         return f"{self.config_path}" + (f" with --steps={self.steps}" if self.steps is not None else "")
@@ -214,7 +218,7 @@ class TrainJob:
         problem = self.reuse_problem()
         if problem:
             raise ValueError(problem)
-        if training_complete(train_dir, self.config_path, self.steps):
+        if self.finished():
             log.info("%s already trained at %s: reused", self.model, checkpoint_path(train_dir))
             return None
         if last_checkpoint_step(train_dir) is not None:
@@ -306,9 +310,7 @@ def run_training_jobs(jobs: Sequence[TrainJob], force: bool = False, parallel: i
                 if process.poll() is None:
                     continue
                 running.remove((job, process))
-                if process.returncode != 0 or not training_complete(
-                    job.train_dir, job.config_path, job.steps
-                ):
+                if process.returncode != 0 or not job.finished():
                     failed.append(job)
                     log.error(
                         "lerobot-train for %s failed (exit %s); its output is in %s:\n%s",

@@ -55,6 +55,11 @@ def constants_sha256() -> str:
     return hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()
 
 
+def simulation_hashes() -> dict[str, str]:
+    """What datasets and evaluations record of the simulation they were made on."""
+    return {"scene_sha256": scene_sha256(), "constants_sha256": constants_sha256()}
+
+
 class ForcepsEnv(gym.Env):
     """Forceps approach / pick-and-place in MuJoCo.
 
