@@ -11,8 +11,8 @@ Why a file of our own: LeRobot 0.6.1 rewrites `meta/info.json` from its typed `D
 Layout of the file (JSON):
     {"camera": env.unwrapped.camera_pose(),  # base_from_camera (4x4), position, quaternion_wxyz, ...
      "env": {"task": ..., "distractors": ..., "fps": ..., "observation_height": ..., ...,
-             "scene_sha256": gym_forceps.env.scene_sha256(),  # absent in datasets from before it
-             "constants_sha256": gym_forceps.env.constants_sha256()},  # likewise
+             "scene_sha256": ..., "constants_sha256": ..., "code_sha256": ...},  # gym_forceps.hashes;
+                                                       # absent in datasets from before each
      "recording": {"seed": ..., "episodes": [{"episode_index": 0, "seed": ..., "skipped_seeds": []}]}}
 """
 

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_tairnn import trial_stats
-from lerobot_tairnn.record import scene_mismatch
+from lerobot_tairnn.record import simulation_mismatch
 from lerobot_tairnn.training_jobs import (
     TrainJob,
     checkpoint_path,
@@ -116,7 +116,7 @@ def record_dataset(
         shutil.rmtree(root)
     have = dataset_episodes(root)
     if have >= num_episodes:
-        mismatch = scene_mismatch(root)
+        mismatch = simulation_mismatch(root)
         if mismatch:
             raise RuntimeError(
                 f"The dataset at {root} cannot be reused: {mismatch}. Delete it and the runs trained on it "
@@ -164,15 +164,14 @@ def evaluation_complete(
     save_frames: bool,
 ) -> bool:
     """Whether `eval_dir` holds an evaluation of this checkpoint with these settings, newer than it, made on
-    the installed scene and constants with the checkpoint's own `use_amp` (what the evaluator now does by
+    the installed simulation (scene, constants, code) with the checkpoint's own `use_amp` (what the evaluator now does by
     default)."""
-    from gym_forceps.env import simulation_hashes
+    from gym_forceps.hashes import compare_hashes
 
     table, info = Path(eval_dir) / "table1.json", Path(eval_dir) / "run_info.json"
     if not (table.is_file() and info.is_file()):
         return False
     run = json.loads(info.read_text())
-    installed = simulation_hashes()
     policy_config = Path(checkpoint) / "config.json"
     use_amp = bool(json.loads(policy_config.read_text()).get("use_amp")) if policy_config.is_file() else False
     same = (
@@ -182,9 +181,9 @@ def evaluation_complete(
         and run.get("seed") == seed
         and run.get("steps") == steps
         and run.get("use_amp", False) == use_amp  # evaluations from before the flag ran in fp32
-        and run.get("scene_sha256") == installed["scene_sha256"]
-        # evaluations from before the constants hash are trusted, as their datasets are (with a warning)
-        and run.get("constants_sha256", installed["constants_sha256"]) == installed["constants_sha256"]
+        and "scene_sha256" in run
+        # evaluations from before the constants and code hashes are trusted, as their datasets are
+        and not compare_hashes(run)[0]
     )
     weights = Path(checkpoint) / "model.safetensors"
     fresh = not weights.exists() or table.stat().st_mtime >= weights.stat().st_mtime

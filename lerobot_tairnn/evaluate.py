@@ -511,7 +511,7 @@ def evaluate_policy(
     Works with any object that has `reset()`, `select_action(batch)` and optionally `last_attention`.
     Returns the table dict.
     """
-    from gym_forceps.env import simulation_hashes
+    from gym_forceps.hashes import simulation_hashes
 
     from lerobot_tairnn.env_config import ForcepsEnvConfig
 

@@ -197,42 +197,26 @@ def env_settings(cfg: RecordConfig) -> dict:
     }
 
 
-def scene_mismatch(root: Path) -> str | None:
-    """Why the dataset at `root` does not come from the installed forceps scene, or None when it does.
+def simulation_mismatch(root: Path) -> str | None:
+    """Why the dataset at `root` does not come from the installed simulation (its scene, constants or code),
+    or None when it does.
 
-    A dataset recorded before scene hashes were stored cannot be checked: that is logged, not refused.
+    A dataset recorded before a hash was stored cannot be checked against it: that is logged, not refused.
     """
-    from gym_forceps.env import constants_sha256, scene_sha256
+    from gym_forceps.hashes import HASHED_PARTS, compare_hashes
 
-    recorded_env = (read_camera_info(root) or {}).get("env", {})
-    stored = recorded_env.get("scene_sha256")
-    if stored is None:
+    differing, absent = compare_hashes((read_camera_info(root) or {}).get("env", {}))
+    if absent:
         logger.warning(
-            "%s does not record which version of the forceps scene it was recorded on (it predates scene "
-            "hashes); if the scene changed since, record it again.",
+            "%s does not record which version of %s it was recorded with (it predates those hashes); if "
+            "they changed since, record it again.",
             root,
+            " or ".join(HASHED_PARTS[key] for key in absent),
         )
-        return None
-    installed = scene_sha256()
-    if stored != installed:
+    if differing:
         return (
-            f"it was recorded on another version of the forceps scene (scene_sha256 {stored[:12]}..., the "
-            f"installed gym_forceps/assets/forceps_scene.xml is {installed[:12]}...), so its physics or looks "
-            "differ from the simulation the policies are evaluated in"
-        )
-    stored_constants, installed_constants = recorded_env.get("constants_sha256"), constants_sha256()
-    if stored_constants is None:
-        logger.warning(
-            "%s does not record which simulation constants it was recorded with (it predates their hash); if "
-            "gym_forceps/constants.py changed since, record it again.",
-            root,
-        )
-    elif stored_constants != installed_constants:
-        return (
-            f"it was recorded with other simulation constants (constants_sha256 {stored_constants[:12]}..., "
-            f"the installed gym_forceps/constants.py gives {installed_constants[:12]}...): the camera pose, "
-            "workspace, initial areas or sampling ranges differ from the simulation the policies are "
-            "evaluated in"
+            f"it was recorded on another version of {'; and of '.join(differing)}, so it differs from the "
+            "simulation the policies are evaluated in"
         )
     return None
 
@@ -496,7 +480,7 @@ def check_compatible(root: Path, cfg: RecordConfig) -> None:
             have = stored.get("env", {}).get(key, LEGACY_ENV_SETTINGS.get(key))
             if have != value:
                 problems.append(f"env {key} {have!r} != {value!r}")
-        mismatch = scene_mismatch(root)
+        mismatch = simulation_mismatch(root)
         if mismatch:
             problems.append(mismatch + "; record a new dataset at another --dataset.root")
     if problems:
@@ -578,7 +562,7 @@ def record(cfg: RecordConfig) -> Path:
 
     env = make_env(cfg.env)
     if ds is None:
-        from gym_forceps.env import simulation_hashes
+        from gym_forceps.hashes import simulation_hashes
 
         camera_info = {
             "camera": env.unwrapped.camera_pose(),

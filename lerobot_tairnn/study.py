@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_tairnn import demo, trial_stats
-from lerobot_tairnn.record import scene_mismatch
+from lerobot_tairnn.record import simulation_mismatch
 from lerobot_tairnn.training_jobs import TrainJob, checkpoint_path, configured_steps
 from lerobot_tairnn.trial_stats import AREAS
 
@@ -73,7 +73,7 @@ def demo_run_reusable(
     data = Path(demo_dir) / "data"
     if demo.dataset_episodes(data) != demos:
         return False
-    mismatch = scene_mismatch(data)
+    mismatch = simulation_mismatch(data)
     if mismatch:
         log.info("not reusing the demo's dataset %s: %s", data, mismatch)
         return False

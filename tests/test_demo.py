@@ -5,7 +5,7 @@ import json
 from pathlib import Path
 
 import pytest
-from gym_forceps.env import constants_sha256, scene_sha256
+from gym_forceps.hashes import code_sha256, constants_sha256, scene_sha256
 
 from lerobot_tairnn.camera_info import write_camera_info
 from lerobot_tairnn.demo import main, record_dataset
@@ -62,16 +62,21 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
     assert all(rerun[name]["status"] == "reused" for name in rerun if name in stages and name != "report")
 
 
-@pytest.mark.parametrize("recorded_scene", ["installed", "other", "other constants", "unknown"])
+@pytest.mark.parametrize("recorded_scene", ["installed", "other", "other constants", "other code", "unknown"])
 def test_a_finished_dataset_is_reused_only_when_recorded_on_the_installed_scene(tmp_path, recorded_scene):
     root = tmp_path / "data"
     (root / "meta").mkdir(parents=True)
     (root / "meta" / "info.json").write_text(json.dumps({"total_episodes": 2}))
-    installed = {"scene_sha256": scene_sha256(), "constants_sha256": constants_sha256()}
+    installed = {
+        "scene_sha256": scene_sha256(),
+        "constants_sha256": constants_sha256(),
+        "code_sha256": code_sha256(),
+    }
     env = {
         "installed": installed,
         "other": {**installed, "scene_sha256": "0" * 64},
         "other constants": {**installed, "constants_sha256": "0" * 64},
+        "other code": {**installed, "code_sha256": "0" * 64},
         "unknown": {},
     }
     write_camera_info(root, {"env": env[recorded_scene]})
@@ -79,7 +84,10 @@ def test_a_finished_dataset_is_reused_only_when_recorded_on_the_installed_scene(
         with pytest.raises(RuntimeError, match="another version of the forceps scene.*--force"):
             record_dataset(root, 2)
     elif recorded_scene == "other constants":
-        with pytest.raises(RuntimeError, match="other simulation constants.*--force"):
+        with pytest.raises(RuntimeError, match="the simulation constants.*--force"):
+            record_dataset(root, 2)
+    elif recorded_scene == "other code":
+        with pytest.raises(RuntimeError, match="the simulation and expert code.*--force"):
             record_dataset(root, 2)
     else:  # a dataset from before scene hashes cannot be checked: reused, with a warning
         assert record_dataset(root, 2) == "reused"

@@ -301,7 +301,7 @@ def test_missing_gl_names_the_debian_packages(monkeypatch):
 
 
 def test_the_constants_hash_follows_the_values(monkeypatch):
-    from gym_forceps.env import constants_sha256
+    from gym_forceps.hashes import constants_sha256
 
     installed = constants_sha256()
     assert constants_sha256() == installed and len(installed) == 64
@@ -310,3 +310,26 @@ def test_the_constants_hash_follows_the_values(monkeypatch):
     monkeypatch.undo()
     monkeypatch.setattr(C, "AREA_HALF_SIZE", C.AREA_HALF_SIZE * 2)
     assert len({installed, moved_camera, constants_sha256()}) == 3
+
+
+def test_the_code_hash_follows_the_code_not_its_comments_or_docstrings(tmp_path, monkeypatch):
+    from importlib import resources
+
+    from gym_forceps import hashes
+
+    package = resources.files("gym_forceps")
+    for name in hashes.CODE_MODULES:
+        (tmp_path / f"{name}.py").write_text((package / f"{name}.py").read_text())
+    monkeypatch.setattr(hashes.resources, "files", lambda _: tmp_path)
+    installed = hashes.code_sha256()
+    monkeypatch.undo()
+    assert installed == hashes.code_sha256() and len(installed) == 64
+    monkeypatch.setattr(hashes.resources, "files", lambda _: tmp_path)
+
+    expert = tmp_path / "expert.py"
+    source = expert.read_text()
+    commented = source.replace('"""', '"""Reworded. ', 1) + "\n# a comment\n\n\n"
+    expert.write_text(commented)
+    assert hashes.code_sha256() == installed
+    expert.write_text(source + "\nAPPROACH_SPEED_SCALE = 1.01\n")
+    assert hashes.code_sha256() != installed

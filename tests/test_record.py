@@ -14,7 +14,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")  # a broken local dataset must fail
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
-from gym_forceps.env import constants_sha256, scene_sha256  # noqa: E402
+from gym_forceps.hashes import code_sha256, constants_sha256, scene_sha256  # noqa: E402
 from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata  # noqa: E402
 from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
 
@@ -148,6 +148,7 @@ def test_camera_info(recorded):
     assert info["env"]["initial_areas"] == "random"
     assert info["env"]["scene_sha256"] == scene_sha256()
     assert info["env"]["constants_sha256"] == constants_sha256()
+    assert info["env"]["code_sha256"] == code_sha256()
     assert all(e["initial_area"] in ("I", "II", "III", "IV", "V") for e in info["recording"]["episodes"])
     assert camera_pose_from_dataset(root.parent) is None  # not a dataset: no pose
 
@@ -192,7 +193,8 @@ def test_cycle_of_initial_areas_continues_on_resume(tmp_path):
     "key, message",
     [
         ("scene_sha256", "another version of the forceps scene"),
-        ("constants_sha256", "other simulation constants"),
+        ("constants_sha256", "another version of the simulation constants"),
+        ("code_sha256", "another version of the simulation and expert code"),
     ],
 )
 def test_resume_refuses_a_dataset_recorded_on_another_scene_and_changes_nothing(
@@ -215,7 +217,8 @@ def test_dataset_from_before_initial_areas_resumes_as_random(recorded, tmp_path)
     shutil.copytree(recorded[0], root)
     info_path = root / "meta" / "camera_info.json"
     info = json.loads(info_path.read_text())
-    del info["env"]["initial_areas"], info["env"]["scene_sha256"], info["env"]["constants_sha256"]
+    for key in ("initial_areas", "scene_sha256", "constants_sha256", "code_sha256"):
+        del info["env"][key]
     info_path.write_text(json.dumps(info))
     with pytest.raises(SystemExit, match="initial_areas"):
         main(cli_args(root, 3, "--resume=true", "--env.initial_areas=cycle"))

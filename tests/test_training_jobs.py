@@ -6,7 +6,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from gym_forceps.env import constants_sha256, scene_sha256
+from gym_forceps.hashes import code_sha256, constants_sha256, scene_sha256
 
 from lerobot_tairnn.training_jobs import (
     TrainJob,
@@ -162,7 +162,10 @@ def test_the_study_copies_the_demos_evaluation_only_when_made_with_its_settings(
     run.update(scene_sha256=scene_sha256(), constants_sha256="0" * 64)
     (demo_eval / "run_info.json").write_text(json.dumps(run))
     assert not study.adopt_demo_evaluation(demo_eval, eval_dir, *settings)  # with other constants
-    run["constants_sha256"] = constants_sha256()
+    run.update(constants_sha256=constants_sha256(), code_sha256="0" * 64)
+    (demo_eval / "run_info.json").write_text(json.dumps(run))
+    assert not study.adopt_demo_evaluation(demo_eval, eval_dir, *settings)  # from other simulation code
+    run["code_sha256"] = code_sha256()
     checkpoint.mkdir(parents=True)
     (checkpoint / "config.json").write_text(json.dumps({"type": "sarnn", "use_amp": True}))
     (demo_eval / "run_info.json").write_text(json.dumps(run))

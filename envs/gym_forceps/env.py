@@ -1,9 +1,6 @@
 """The forceps environment: a tool tip commanded by absolute poses, seen by a fixed endoscope camera."""
 
-import hashlib
-import json
 import os
-from importlib import resources
 
 import gymnasium as gym
 import mujoco
@@ -21,43 +18,12 @@ from gym_forceps.geometry import (
     quat_angle,
     slerp,
 )
+from gym_forceps.hashes import SCENE_XML
 
 EGL_HINT = (
     "MuJoCo could not create an offscreen OpenGL context (MUJOCO_GL={gl}). With MUJOCO_GL=egl install the "
     "Debian packages `libegl1 libegl-mesa0 libgl1-mesa-dri` (or use MUJOCO_GL=osmesa with `libosmesa6`)."
 )
-
-
-SCENE_XML = resources.files("gym_forceps") / "assets" / "forceps_scene.xml"
-
-
-def scene_sha256() -> str:
-    """SHA-256 of the scene file the env simulates (bodies, masses, friction, contacts, lights). The recorder
-    stores it with every dataset, so episodes recorded on another version of the scene are not mixed in."""
-    return hashlib.sha256(SCENE_XML.read_bytes()).hexdigest()
-
-
-def constants_sha256() -> str:
-    """SHA-256 of the simulation's constants (`gym_forceps.constants`: camera pose, workspace, initial areas,
-    sampling ranges, success radius), which the scene file does not hold. Stored beside `scene_sha256` with
-    datasets and evaluations; computed from the values, so a comment or layout edit does not change it."""
-
-    def plain(value):
-        if isinstance(value, np.ndarray | np.generic):
-            return value.tolist()
-        if isinstance(value, dict):
-            return {str(k): plain(v) for k, v in value.items()}
-        if isinstance(value, list | tuple):
-            return [plain(v) for v in value]
-        return value
-
-    values = {name: plain(value) for name, value in vars(C).items() if name.isupper()}
-    return hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()
-
-
-def simulation_hashes() -> dict[str, str]:
-    """What datasets and evaluations record of the simulation they were made on."""
-    return {"scene_sha256": scene_sha256(), "constants_sha256": constants_sha256()}
 
 
 class ForcepsEnv(gym.Env):
