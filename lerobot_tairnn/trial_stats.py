@@ -196,6 +196,43 @@ def format_spread(spread: Mapping[str, Any]) -> str:
     return ", ".join(f"{v:.3f}" for v in spread["spread_across_trials"])
 
 
+def over_training_seeds(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Pool evaluations of runs trained with different seeds: each run counts once, by its overall mean.
+
+    `runs`: [{"model": name, "seed": training seed or None, "table": a table1.json dict}, ...]. Returns
+    {"models": {model: {"seeds": [...], "min_distance_mm": mean/SD over the runs, "steps_to_min": likewise,
+    "success_rate": likewise, "runs": n}}, "difference": None or, for exactly two models, the second minus
+    the first in min distance over the seeds both have: {"models": [a, b], "seeds": [...], "mean": d,
+    "se": SD / sqrt(n) of the per-seed differences}}.
+    """
+    by_model: dict[str, list[Mapping[str, Any]]] = {}
+    for run in runs:
+        by_model.setdefault(run["model"], []).append(run)
+    models = {}
+    for model, group in sorted(by_model.items()):
+        overall = [run["table"]["overall"] for run in group]
+        models[model] = {
+            "seeds": [run["seed"] for run in group],
+            "min_distance_mm": mean_sd(o["min_distance_mm"]["mean"] for o in overall),
+            "steps_to_min": mean_sd(o["steps_to_min"]["mean"] for o in overall),
+            "success_rate": mean_sd(o["success_rate"] for o in overall),
+            "runs": len(group),
+        }
+    difference = None
+    if len(by_model) == 2:
+        first, second = sorted(by_model)
+        distance = {
+            name: {r["seed"]: r["table"]["overall"]["min_distance_mm"]["mean"] for r in by_model[name]}
+            for name in (first, second)
+        }
+        seeds = sorted(s for s in distance[first].keys() & distance[second].keys() if s is not None)
+        if seeds:
+            stat = mean_sd(distance[second][s] - distance[first][s] for s in seeds)
+            se = stat["sd"] / np.sqrt(len(seeds)) if len(seeds) > 1 else float("nan")
+            difference = {"models": [first, second], "seeds": seeds, "mean": stat["mean"], "se": float(se)}
+    return {"models": models, "difference": difference}
+
+
 def format_mean_sd(stat: Mapping[str, float], digits: int) -> str:
     """`"11.16 ± 1.23"`; an em dash for a missing value."""
     if stat is None or not np.isfinite(stat.get("mean", float("nan"))):

@@ -135,6 +135,74 @@ def test_attention_spread_finds_the_points_that_never_move():
     assert "1 of 2 static" in trial_stats.table1_markdown(table)
 
 
+def _overall(distance, success, steps):
+    return {
+        "overall": {
+            "min_distance_mm": {"mean": distance, "sd": 1.0},
+            "steps_to_min": {"mean": steps, "sd": 1.0},
+            "success_rate": success,
+            "n": 50,
+        }
+    }
+
+
+def test_over_training_seeds_pools_runs_and_pairs_them_by_seed():
+    runs = [
+        {"model": "sarnn", "seed": 1, "table": _overall(10.0, 0.5, 40)},
+        {"model": "sarnn", "seed": 2, "table": _overall(14.0, 0.3, 50)},
+        {"model": "tairnn", "seed": 2, "table": _overall(11.0, 0.6, 30)},
+        {"model": "tairnn", "seed": 1, "table": _overall(13.0, 0.4, 20)},
+        {"model": "tairnn", "seed": 3, "table": _overall(15.0, 0.2, 40)},  # no SARNN partner
+    ]
+    pooled = trial_stats.over_training_seeds(runs)
+    sarnn, tairnn = pooled["models"]["sarnn"], pooled["models"]["tairnn"]
+    assert sarnn["runs"] == 2 and tairnn["runs"] == 3
+    assert sarnn["min_distance_mm"] == pytest.approx({"mean": 12.0, "sd": np.sqrt(8.0)})
+    assert tairnn["success_rate"]["mean"] == pytest.approx(0.4)
+    assert tairnn["steps_to_min"] == pytest.approx({"mean": 30.0, "sd": 10.0})
+    diff = pooled["difference"]
+    # per-seed TAIRNN - SARNN: seed 1 +3, seed 2 -3 -> mean 0, SD sqrt(18), SE 3
+    assert diff["models"] == ["sarnn", "tairnn"] and diff["seeds"] == [1, 2]
+    assert diff["mean"] == pytest.approx(0.0) and diff["se"] == pytest.approx(3.0)
+    assert trial_stats.over_training_seeds(runs[:2])["difference"] is None  # one model
+
+
+def test_seed_table_script_reads_the_seed_from_each_checkpoint(tmp_path, capsys, monkeypatch):
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "scripts" / "seed_table.py"
+    spec = importlib.util.spec_from_file_location("seed_table", path)
+    seed_table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(seed_table)
+    dirs = []
+    for model, seed, distance in (("sarnn", 1000, 9.0), ("tairnn", 1000, 12.0), ("tairnn", 2000, 10.0)):
+        checkpoint = f"train/{model}-{seed}/pretrained_model"  # relative, as make study writes it
+        (tmp_path / checkpoint).mkdir(parents=True)
+        (tmp_path / checkpoint / "train_config.json").write_text(json.dumps({"seed": seed}))
+        eval_dir = tmp_path / "evals" / f"{model}-{seed}"
+        eval_dir.mkdir(parents=True)
+        table = {
+            "model": model,
+            "checkpoint": checkpoint,
+            "distractors": "paper",
+            **_overall(distance, 0.5, 40),
+        }
+        (eval_dir / "table1.json").write_text(json.dumps(table))
+        dirs.append(str(eval_dir))
+    monkeypatch.chdir(tmp_path / "evals")
+    monkeypatch.setattr(sys, "argv", ["seed_table.py", *dirs])
+    seed_table.main()
+    out = capsys.readouterr().out
+    assert "| tairnn | 2000 | 10.00 ± 1.00 | 50 % | 40.0 |" in out
+    assert "**tairnn, mean ± SD over 2 runs** | | **11.00 ± 1.41**" in out
+    assert "over training seeds [1000]: +3.00" in out
+    with pytest.raises(SystemExit, match="no table1.json"):
+        monkeypatch.setattr(sys, "argv", ["seed_table.py", str(tmp_path)])
+        seed_table.main()
+
+
 def test_trial_seeds_are_model_independent_and_distinct():
     a = evaluate.trial_specs(3, seed=0)
     b = evaluate.trial_specs(3, seed=0)

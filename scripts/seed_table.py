@@ -1,0 +1,87 @@
+"""Mean and SD over training seeds of lerobot-tairnn-eval results, per model, with the paired difference.
+
+One training run says little here: the same recipe on another training seed moves a model's mean minimum
+distance by several millimetres. Give the evaluation folders of runs that differ only in their training seed
+(the seed is read from each checkpoint's train_config.json); prints a markdown table with one row per run,
+the mean ± SD over the runs of each model, and, for two models, the mean ± SE of the per-seed differences.
+
+    python scripts/seed_table.py outputs/study/sarnn-45demos-paper outputs/study/tairnn-45demos-paper \
+        outputs/seeds45/sarnn-2000-eval outputs/seeds45/tairnn-2000-eval
+"""
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from lerobot_tairnn.trial_stats import format_mean_sd, over_training_seeds
+
+
+def training_seed(checkpoint: str | None, eval_dir: Path) -> int | None:
+    """The seed in the checkpoint's train_config.json; a relative checkpoint path is tried from the working
+    directory and from each folder above `eval_dir` (make demo and make study write paths relative to theirs)."""
+    if not checkpoint:
+        return None
+    bases = [Path.cwd(), *eval_dir.resolve().parents] if not Path(checkpoint).is_absolute() else [Path("/")]
+    for base in bases:
+        config = base / checkpoint / "train_config.json"
+        if config.is_file():
+            seed = json.loads(config.read_text()).get("seed")
+            return None if seed is None else int(seed)
+    return None
+
+
+def load_run(eval_dir: Path) -> dict:
+    table_path = eval_dir / "table1.json"
+    if not table_path.is_file():
+        raise SystemExit(f"{eval_dir} holds no table1.json: give folders lerobot-tairnn-eval wrote.")
+    table = json.loads(table_path.read_text())
+    return {"model": table["model"], "seed": training_seed(table.get("checkpoint"), eval_dir), "table": table}
+
+
+def markdown(runs: list[dict], pooled: dict) -> str:
+    lines = [
+        "| Model | Training seed | Min. distance [mm] | Success | Steps to min. |",
+        "|---|---|---|---|---|",
+    ]
+    for run in sorted(runs, key=lambda r: (r["model"], r["seed"] is None, r["seed"] or 0)):
+        o = run["table"]["overall"]
+        lines.append(
+            f"| {run['model']} | {run['seed'] if run['seed'] is not None else '?'} "
+            f"| {format_mean_sd(o['min_distance_mm'], 2)} | {100 * o['success_rate']:.0f} % "
+            f"| {o['steps_to_min']['mean']:.1f} |"
+        )
+    for model, stats in pooled["models"].items():
+        lines.append(
+            f"| **{model}, mean ± SD over {stats['runs']} runs** | "
+            f"| **{format_mean_sd(stats['min_distance_mm'], 2)}** "
+            f"| {100 * stats['success_rate']['mean']:.1f} ± {100 * stats['success_rate']['sd']:.1f} % "
+            f"| {format_mean_sd(stats['steps_to_min'], 1)} |"
+        )
+    text = "\n".join(lines)
+    diff = pooled["difference"]
+    if diff:
+        first, second = diff["models"]
+        spread = f" ± {diff['se']:.2f}" if math.isfinite(diff["se"]) else ""
+        text += (
+            f"\n\n{second} - {first}, min. distance over training seeds {diff['seeds']}: "
+            f"{diff['mean']:+.2f}{spread} mm (mean ± SE of the per-seed differences)"
+        )
+    return text
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("eval_dirs", nargs="+", type=Path, help="folders written by lerobot-tairnn-eval")
+    args = parser.parse_args()
+    runs = [load_run(d) for d in args.eval_dirs]
+    settings = {(r["table"].get("distractors"), r["table"]["overall"]["n"]) for r in runs}
+    if len(settings) > 1:
+        print(f"warning: the evaluations differ in (distractors, trials): {sorted(settings, key=str)}\n")
+    print(markdown(runs, over_training_seeds(runs)))
+
+
+if __name__ == "__main__":
+    main()
