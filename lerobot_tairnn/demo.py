@@ -164,8 +164,8 @@ def evaluation_complete(
     save_frames: bool,
 ) -> bool:
     """Whether `eval_dir` holds an evaluation of this checkpoint with these settings, newer than it, made on
-    the installed simulation (scene, constants, code) with the checkpoint's own `use_amp` (what the evaluator now does by
-    default)."""
+    the installed simulation (scene, constants, code) with the checkpoint's own `use_amp` (what the evaluator
+    now does by default)."""
     from gym_forceps.hashes import compare_hashes
 
     table, info = Path(eval_dir) / "table1.json", Path(eval_dir) / "run_info.json"
