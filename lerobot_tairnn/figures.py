@@ -300,37 +300,44 @@ def plot_data_efficiency(
 ) -> Path:
     """Success rate and minimum distance vs number of demonstrations, one line per model.
 
-    `rows`: dicts with "model", "demos", "distractors" and "table" (a table1.json dict).
+    `rows`: dicts with "model", "demos", "distractors" and "table" (a table1.json dict). A count with one run
+    shows that run (min-distance error bars: SD over its trials); a count with several runs (training seeds)
+    shows their mean, each run as a dot, and error bars of the SD over the runs.
     """
     path = Path(path)
     fig, (ax_s, ax_d) = plt.subplots(1, 2, figsize=(8.4, 3.2))
     models = sorted({r["model"] for r in rows})
+    pooled_runs = 1
     for model in models:
-        sel = sorted(
-            (r for r in rows if r["model"] == model and r["distractors"] == distractors),
-            key=lambda r: r["demos"],
-        )
-        if not sel:
+        cells: dict[int, list[Mapping[str, Any]]] = {}
+        for r in rows:
+            if r["model"] == model and r["distractors"] == distractors:
+                cells.setdefault(r["demos"], []).append(r["table"]["overall"])
+        if not cells:
             continue
-        demos = [r["demos"] for r in sel]
+        demos = sorted(cells)
+        pooled_runs = max(pooled_runs, *(len(c) for c in cells.values()))
+        success = [[100 * o["success_rate"] for o in cells[n]] for n in demos]
+        distance = [[o["min_distance_mm"]["mean"] for o in cells[n]] for n in demos]
+        distance_sd = [
+            cells[n][0]["min_distance_mm"]["sd"] if len(cells[n]) == 1 else float(np.std(d, ddof=1))
+            for n, d in zip(demos, distance, strict=True)
+        ]
         color = MODEL_COLORS.get(model)
-        ax_s.plot(
-            demos,
-            [100 * r["table"]["overall"]["success_rate"] for r in sel],
-            "o-",
-            color=color,
-            label=model.upper(),
-        )
-        d = [r["table"]["overall"]["min_distance_mm"] for r in sel]
+        ax_s.plot(demos, [np.mean(v) for v in success], "o-", color=color, label=model.upper())
         ax_d.errorbar(
             demos,
-            [x["mean"] for x in d],
-            yerr=[x["sd"] for x in d],
+            [np.mean(d) for d in distance],
+            yerr=distance_sd,
             fmt="o-",
             color=color,
             capsize=3,
             label=model.upper(),
         )
+        for n, v, d in zip(demos, success, distance, strict=True):
+            if len(v) > 1:
+                ax_s.plot([n] * len(v), v, ".", color=color, alpha=0.45)
+                ax_d.plot([n] * len(d), d, ".", color=color, alpha=0.45)
     ax_s.axhline(80, color="gray", ls="--", lw=1, label="target 80 %")
     ax_d.axhspan(0, SUCCESS_RADIUS_MM, color="lightskyblue", alpha=0.4)
     counts = sorted({r["demos"] for r in rows if r["distractors"] == distractors})
@@ -344,7 +351,8 @@ def plot_data_efficiency(
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     ax_s.set_ylim(-3, 103)
-    fig.suptitle(f"Data efficiency (distractors: {distractors})", fontsize=10)
+    pooled = f"; mean of {pooled_runs} training seeds, dots: each run" if pooled_runs > 1 else ""
+    fig.suptitle(f"Data efficiency (distractors: {distractors}{pooled})", fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
 

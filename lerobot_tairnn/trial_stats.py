@@ -203,7 +203,7 @@ def over_training_seeds(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     {"models": {model: {"seeds": [...], "min_distance_mm": mean/SD over the runs, "steps_to_min": likewise,
     "success_rate": likewise, "runs": n}}, "difference": None or, for exactly two models, the second minus
     the first in min distance over the seeds both have: {"models": [a, b], "seeds": [...], "mean": d,
-    "se": SD / sqrt(n) of the per-seed differences}}.
+    "se": SD / sqrt(n) of the per-seed differences}}; a seed pairs only when each model has one run with it.
     """
     by_model: dict[str, list[Mapping[str, Any]]] = {}
     for run in runs:
@@ -225,7 +225,13 @@ def over_training_seeds(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
             name: {r["seed"]: r["table"]["overall"]["min_distance_mm"]["mean"] for r in by_model[name]}
             for name in (first, second)
         }
-        seeds = sorted(s for s in distance[first].keys() & distance[second].keys() if s is not None)
+        # A seed with two runs of one model (other data, other settings) pairs with nothing.
+        seen = [r["seed"] for r in runs]
+        seeds = sorted(
+            s
+            for s in distance[first].keys() & distance[second].keys()
+            if s is not None and seen.count(s) == 2
+        )
         if seeds:
             stat = mean_sd(distance[second][s] - distance[first][s] for s in seeds)
             se = stat["sd"] / np.sqrt(len(seeds)) if len(seeds) > 1 else float("nan")

@@ -4,6 +4,8 @@ One training run says little here: the same recipe on another training seed move
 distance by several millimetres. Give the evaluation folders of runs that differ only in their training seed
 (the seed is read from each checkpoint's train_config.json); prints a markdown table with one row per run,
 the mean ± SD over the runs of each model, and, for two models, the mean ± SE of the per-seed differences.
+With --figure, also draws success rate and minimum distance against the number of demonstrations each run
+was trained on (mean over the seeds, each run a dot), for evaluations of several demonstration counts.
 
     python scripts/seed_table.py outputs/study/sarnn-45demos-paper outputs/study/tairnn-45demos-paper \
         outputs/seeds45/sarnn-2000-eval outputs/seeds45/tairnn-2000-eval
@@ -17,18 +19,24 @@ from pathlib import Path
 from lerobot_tairnn.trial_stats import format_mean_sd, over_training_seeds
 
 
-def training_seed(checkpoint: str | None, eval_dir: Path) -> int | None:
-    """The seed in the checkpoint's train_config.json; a relative checkpoint path is tried from the working
-    directory and from each folder above `eval_dir` (make demo and make study write paths relative to theirs)."""
+def training_run(checkpoint: str | None, eval_dir: Path) -> tuple[int | None, int | None]:
+    """(training seed, demonstrations trained on) from the checkpoint's train_config.json and its dataset's
+    meta/info.json. A relative path is tried from the working directory and from each folder above `eval_dir`
+    (make demo and make study write paths relative to theirs); None for what cannot be found."""
     if not checkpoint:
-        return None
+        return None, None
     bases = [Path.cwd(), *eval_dir.resolve().parents] if not Path(checkpoint).is_absolute() else [Path("/")]
     for base in bases:
-        config = base / checkpoint / "train_config.json"
-        if config.is_file():
-            seed = json.loads(config.read_text()).get("seed")
-            return None if seed is None else int(seed)
-    return None
+        config_path = base / checkpoint / "train_config.json"
+        if config_path.is_file():
+            config = json.loads(config_path.read_text())
+            seed = config.get("seed")
+            root = (config.get("dataset") or {}).get("root")
+            infos = [b / root / "meta" / "info.json" for b in (base, Path.cwd())] if root else []
+            info = next((i for i in infos if i.is_file()), None)
+            demos = json.loads(info.read_text()).get("total_episodes") if info else None
+            return (None if seed is None else int(seed)), demos
+    return None, None
 
 
 def load_run(eval_dir: Path) -> dict:
@@ -36,7 +44,22 @@ def load_run(eval_dir: Path) -> dict:
     if not table_path.is_file():
         raise SystemExit(f"{eval_dir} holds no table1.json: give folders lerobot-tairnn-eval wrote.")
     table = json.loads(table_path.read_text())
-    return {"model": table["model"], "seed": training_seed(table.get("checkpoint"), eval_dir), "table": table}
+    seed, demos = training_run(table.get("checkpoint"), eval_dir)
+    return {"model": table["model"], "seed": seed, "demos": demos, "table": table}
+
+
+def draw(runs: list[dict], path: Path) -> None:
+    from lerobot_tairnn.figures import plot_data_efficiency
+
+    unknown = [r for r in runs if r["demos"] is None]
+    if unknown:
+        raise SystemExit(
+            "--figure needs each run's number of demonstrations, read from its checkpoint's dataset; not "
+            f"found for {len(unknown)} run(s) (is the dataset's meta/info.json where train_config.json says?)"
+        )
+    level = runs[0]["table"].get("distractors", "paper")
+    rows = [{**r, "distractors": r["table"].get("distractors", "paper")} for r in runs]
+    print(f"wrote {plot_data_efficiency(rows, path, level)}")
 
 
 def markdown(runs: list[dict], pooled: dict) -> str:
@@ -53,7 +76,7 @@ def markdown(runs: list[dict], pooled: dict) -> str:
         )
     for model, stats in pooled["models"].items():
         lines.append(
-            f"| **{model}, mean ± SD over {stats['runs']} runs** | "
+            f"| **{model}, mean ± SD over {stats['runs']} run{'s' if stats['runs'] != 1 else ''}** | "
             f"| **{format_mean_sd(stats['min_distance_mm'], 2)}** "
             f"| {100 * stats['success_rate']['mean']:.1f} ± {100 * stats['success_rate']['sd']:.1f} % "
             f"| {format_mean_sd(stats['steps_to_min'], 1)} |"
@@ -75,12 +98,22 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("eval_dirs", nargs="+", type=Path, help="folders written by lerobot-tairnn-eval")
+    parser.add_argument(
+        "--figure", type=Path, help="also draw success and min distance against demonstrations (PNG)"
+    )
     args = parser.parse_args()
     runs = [load_run(d) for d in args.eval_dirs]
     settings = {(r["table"].get("distractors"), r["table"]["overall"]["n"]) for r in runs}
     if len(settings) > 1:
         print(f"warning: the evaluations differ in (distractors, trials): {sorted(settings, key=str)}\n")
-    print(markdown(runs, over_training_seeds(runs)))
+    counts = sorted({r["demos"] for r in runs}, key=lambda n: (n is None, n or 0))
+    for demos in counts:
+        group = [r for r in runs if r["demos"] == demos]
+        if len(counts) > 1:
+            print(f"\n{demos if demos is not None else 'Unknown number of'} demonstrations:\n")
+        print(markdown(group, over_training_seeds(group)))
+    if args.figure:
+        draw(runs, args.figure)
 
 
 if __name__ == "__main__":

@@ -165,6 +165,8 @@ def test_over_training_seeds_pools_runs_and_pairs_them_by_seed():
     assert diff["models"] == ["sarnn", "tairnn"] and diff["seeds"] == [1, 2]
     assert diff["mean"] == pytest.approx(0.0) and diff["se"] == pytest.approx(3.0)
     assert trial_stats.over_training_seeds(runs[:2])["difference"] is None  # one model
+    twice = [*runs, {"model": "sarnn", "seed": 1, "table": _overall(30.0, 0.0, 90)}]
+    assert trial_stats.over_training_seeds(twice)["difference"]["seeds"] == [2]  # seed 1 is ambiguous
 
 
 def test_seed_table_script_reads_the_seed_from_each_checkpoint(tmp_path, capsys, monkeypatch):
@@ -198,6 +200,22 @@ def test_seed_table_script_reads_the_seed_from_each_checkpoint(tmp_path, capsys,
     assert "| tairnn | 2000 | 10.00 ± 1.00 | 50 % | 40.0 |" in out
     assert "**tairnn, mean ± SD over 2 runs** | | **11.00 ± 1.41**" in out
     assert "over training seeds [1000]: +3.00" in out
+    with pytest.raises(SystemExit, match="number of demonstrations"):  # no datasets to count
+        monkeypatch.setattr(sys, "argv", ["seed_table.py", *dirs, "--figure", str(tmp_path / "eff.png")])
+        seed_table.main()
+
+    for seed, demos in ((1000, 15), (2000, 45)):  # the runs' datasets, as train_config.json names them
+        (tmp_path / f"data{demos}" / "meta").mkdir(parents=True)
+        (tmp_path / f"data{demos}" / "meta" / "info.json").write_text(json.dumps({"total_episodes": demos}))
+        for model in ("sarnn", "tairnn"):
+            config = tmp_path / f"train/{model}-{seed}/pretrained_model/train_config.json"
+            if config.exists():
+                config.write_text(json.dumps({"seed": seed, "dataset": {"root": f"data{demos}"}}))
+    seed_table.main()
+    out = capsys.readouterr().out
+    assert "15 demonstrations:" in out and "45 demonstrations:" in out
+    assert "**tairnn, mean ± SD over 1 run** | | **10.00 ± 0.00**" in out  # pooled per count, not across
+    assert (tmp_path / "eff.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(SystemExit, match="no table1.json"):
         monkeypatch.setattr(sys, "argv", ["seed_table.py", str(tmp_path)])
         seed_table.main()

@@ -124,6 +124,27 @@ def test_data_efficiency_figure(runs, tmp_path):
     assert path.read_bytes()[:8] == PNG_MAGIC
 
 
+def test_data_efficiency_figure_pools_training_seeds(monkeypatch, tmp_path):
+    def overall(distance, success):
+        return {"overall": {"min_distance_mm": {"mean": distance, "sd": 9.0}, "success_rate": success}}
+
+    rows = [
+        {"model": "tairnn", "demos": n, "distractors": "paper", "table": overall(d, s)}
+        for n, d, s in ((15, 20.0, 0.2), (15, 10.0, 0.4), (45, 8.0, 0.7), (45, 12.0, 0.5), (45, 10.0, 0.6))
+    ]
+    drawn = {}
+    monkeypatch.setattr(figures, "_save", lambda fig, path: drawn.setdefault("fig", fig) and path)
+    figures.plot_data_efficiency(rows, tmp_path / "eff.png")
+    ax_s, ax_d = drawn["fig"].axes
+    mean_line = ax_d.lines[0]
+    assert list(mean_line.get_xdata()) == [15, 45]
+    assert list(mean_line.get_ydata()) == pytest.approx([15.0, 10.0])
+    assert list(ax_s.lines[0].get_ydata()) == pytest.approx([30.0, 60.0])
+    runs_at_45 = [line for line in ax_d.lines[1:] if list(line.get_xdata()) == [45, 45, 45]]
+    assert sorted(runs_at_45[0].get_ydata()) == [8.0, 10.0, 12.0]  # each run as a dot
+    assert "3 training seeds" in drawn["fig"].texts[0].get_text()
+
+
 def test_demo_and_study_reports_from_saved_runs(tmp_path):
     from lerobot_tairnn import demo, study
 
