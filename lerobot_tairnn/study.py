@@ -173,7 +173,8 @@ def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTime
         f"`paper`, seed base {settings['seed']} (smaller datasets are prefixes of larger ones); each model "
         "trained once per count with configs/train_<model>_quick.json"
         + training_steps_text(settings.get("train_steps", {}))
-        + ".",
+        + ". One training seed per cell moves a model by several mm (README, Results): "
+        "`python scripts/seed_table.py` pools the evaluations of runs on other seeds.",
         f"- Evaluation: 5 areas × {settings['trials_per_area']} trials × {settings['steps']} steps per "
         "disturbance level; identical initial conditions for every model and count.",
         "",
