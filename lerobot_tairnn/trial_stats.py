@@ -196,6 +196,17 @@ def format_spread(spread: Mapping[str, Any]) -> str:
     return ", ".join(f"{v:.3f}" for v in spread["spread_across_trials"])
 
 
+def distance_by_unique_seed(runs: Sequence[Mapping[str, Any]]) -> dict[int, float]:
+    """{seed: mean min distance} of the runs; a seed with two runs (other data, other settings) is left out,
+    since it cannot say which of them to pair."""
+    seeds = [run["seed"] for run in runs]
+    return {
+        run["seed"]: run["table"]["overall"]["min_distance_mm"]["mean"]
+        for run in runs
+        if run["seed"] is not None and seeds.count(run["seed"]) == 1
+    }
+
+
 def over_training_seeds(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Pool evaluations of runs trained with different seeds: each run counts once, by its overall mean.
 
@@ -221,17 +232,8 @@ def over_training_seeds(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     difference = None
     if len(by_model) == 2:
         first, second = sorted(by_model)
-        distance = {
-            name: {r["seed"]: r["table"]["overall"]["min_distance_mm"]["mean"] for r in by_model[name]}
-            for name in (first, second)
-        }
-        # A seed with two runs of one model (other data, other settings) pairs with nothing.
-        seen = [r["seed"] for r in runs]
-        seeds = sorted(
-            s
-            for s in distance[first].keys() & distance[second].keys()
-            if s is not None and seen.count(s) == 2
-        )
+        distance = {name: distance_by_unique_seed(by_model[name]) for name in (first, second)}
+        seeds = sorted(distance[first].keys() & distance[second].keys())
         if seeds:
             stat = mean_sd(distance[second][s] - distance[first][s] for s in seeds)
             se = stat["sd"] / np.sqrt(len(seeds)) if len(seeds) > 1 else float("nan")

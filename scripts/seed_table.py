@@ -16,6 +16,7 @@ import json
 import math
 from pathlib import Path
 
+from lerobot_tairnn.demo import dataset_episodes
 from lerobot_tairnn.trial_stats import format_mean_sd, over_training_seeds
 
 
@@ -32,9 +33,8 @@ def training_run(checkpoint: str | None, eval_dir: Path) -> tuple[int | None, in
             config = json.loads(config_path.read_text())
             seed = config.get("seed")
             root = (config.get("dataset") or {}).get("root")
-            infos = [b / root / "meta" / "info.json" for b in (base, Path.cwd())] if root else []
-            info = next((i for i in infos if i.is_file()), None)
-            demos = json.loads(info.read_text()).get("total_episodes") if info else None
+            counts = [dataset_episodes(b / root) for b in (base, Path.cwd())] if root else []
+            demos = next((n for n in counts if n), None)
             return (None if seed is None else int(seed)), demos
     return None, None
 
