@@ -85,12 +85,12 @@ def simulation_hashes() -> dict[str, str]:
     }
 
 
-def compare_hashes(recorded: dict, installed: dict[str, str] | None = None) -> tuple[list[str], list[str]]:
+def compare_hashes(recorded: dict) -> tuple[list[str], list[str]]:
     """Compare the hashes a dataset or evaluation recorded with the installed simulation's.
 
     Returns (one phrase per part that differs, the hash keys it does not record: it predates them).
     """
-    installed = installed or simulation_hashes()
+    installed = simulation_hashes()
     differing, absent = [], []
     for key, part in HASHED_PARTS.items():
         stored = recorded.get(key)
