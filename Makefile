@@ -8,6 +8,9 @@ STAMP := $(VENV)/.installed-stamp
 PYTHON312 ?= $(shell for p in python3.12 $$HOME/.pyenv/versions/3.12*/bin/python3.12 /root/.pyenv/versions/3.12*/bin/python3.12; do \
 	command -v $$p >/dev/null 2>&1 && $$p -c 'import sys; assert sys.version_info[:2] == (3, 12)' 2>/dev/null && { command -v $$p; break; }; done)
 
+# Flags for the pipelines, e.g. make study ARGS="--training_seeds 1000 2000 3000".
+ARGS ?=
+
 .PHONY: setup test demo study lint bench clean-outputs
 
 $(STAMP): pyproject.toml
@@ -31,10 +34,10 @@ test: setup
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m pytest -q tests
 
 demo: setup
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m lerobot_tairnn.demo
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m lerobot_tairnn.demo $(ARGS)
 
 study: setup
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m lerobot_tairnn.study
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m lerobot_tairnn.study $(ARGS)
 
 bench: setup
 	for b in benchmarks/bench_*.py; do echo "== $$b"; MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) $$b || exit 1; done

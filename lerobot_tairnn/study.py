@@ -1,6 +1,7 @@
 """`make study`: how SARNN and TAIRNN scale with the number of demonstrations, under three disturbance levels.
 
     python -m lerobot_tairnn.study [--output_dir outputs/study] [--demos 15 45 135] [--trials_per_area 10]
+                                   [--training_seeds 1000 2000 3000]
 
 For each demonstration count N, records N expert episodes (distractors `paper`, the same seed base, so the
 smaller datasets are prefixes of the larger ones), trains each model once on them with the quick configs
@@ -13,6 +14,11 @@ under distractors none / paper / strong:
     <out>/figures/data_efficiency_<distractors>.png  success rate and min distance vs N
     <out>/report.md                                  the data-efficiency tables, the per-area target check
                                                      "TAIRNN >= 80 % success in every area", stage times
+
+With `--training_seeds`, every model and count is trained once per seed (runs on a seed other than the
+configs' own get `-seed<S>` in their folder names: `<out>/train/<model>-<N>demos-seed<S>/`,
+`<out>/<model>-<N>demos-seed<S>-<distractors>/`), and the report gives the mean and SD over the runs, each
+run per seed, and the TAIRNN - SARNN difference paired by seed.
 
 Finished stages are reused. The run of `make demo` (`--demo_dir`, default outputs/demo) is reused for the
 count it recorded (15 by default): same recorder, seed and configs, so it is the same experiment.
@@ -30,7 +36,7 @@ from typing import Any
 
 from lerobot_tairnn import demo, trial_stats
 from lerobot_tairnn.record import simulation_mismatch
-from lerobot_tairnn.training_jobs import TrainJob, checkpoint_path, configured_steps
+from lerobot_tairnn.training_jobs import TrainJob, checkpoint_path, configured_seed, configured_steps
 from lerobot_tairnn.trial_stats import AREAS
 
 SUCCESS_TARGET = 0.8  # the study's goal: TAIRNN succeeds in >= 80 % of the trials of every area
@@ -59,10 +65,6 @@ def study_training_steps(config_path: Path, demos: int, growth: float) -> int | 
     config leaves LeRobot's default, which is kept)."""
     preset = configured_steps(config_path)
     return None if preset is None else training_steps(preset, demos, growth)
-
-
-def run_name(model: str, demos: int, distractors: str) -> str:
-    return f"{model}-{demos}demos-{distractors}"
 
 
 def demo_run_reusable(
@@ -145,8 +147,58 @@ def training_steps_text(train_steps: dict[int, dict[str, int | None]]) -> str:
     )
 
 
+def seeds_text(rows: list[dict]) -> str:
+    """'training seed 1000' or 'training seeds 1000 / 2000 / 3000' of the study's runs."""
+    seeds = sorted({r["seed"] for r in rows if r.get("seed") is not None})
+    if not seeds:
+        return "the configs' training seed"
+    return f"training seed{'s' if len(seeds) > 1 else ''} {' / '.join(map(str, seeds))}"
+
+
+def cell_text(runs: list[dict]) -> list[str]:
+    """[success, min distance] of one model, count and level: one run's overall figures (SD over its
+    trials), or for several training seeds the mean ± SD over the runs, each run counting once."""
+    if not runs:
+        return ["—", "—"]
+    if len(runs) == 1:
+        o = runs[0]["table"]["overall"]
+        return [
+            trial_stats.format_rate(o["success_rate"]),
+            trial_stats.format_mean_sd(o["min_distance_mm"], 2),
+        ]
+    stats = next(iter(trial_stats.over_training_seeds(runs)["models"].values()))
+    rate = stats["success_rate"]
+    return [
+        f"{100 * rate['mean']:.1f} ± {100 * rate['sd']:.1f} %",
+        trial_stats.format_mean_sd(stats["min_distance_mm"], 2),
+    ]
+
+
+def difference_text(runs: list[dict]) -> str:
+    """TAIRNN - SARNN in mean min distance over the seeds both trained with: mean ± SE (n seeds)."""
+    diff = trial_stats.over_training_seeds(runs)["difference"]
+    if not diff:
+        return "—"
+    spread = f" ± {diff['se']:.2f}" if math.isfinite(diff["se"]) else ""
+    return f"{diff['mean']:+.2f}{spread} mm ({len(diff['seeds'])})"
+
+
+def pooled_area_success(runs: list[dict]) -> str:
+    """'67 % / 50 % / ...': each area's successes over all trials of `runs`, as one pool."""
+    if not runs:
+        return "—"
+    rates = []
+    for area in AREAS:
+        cells = [r["table"]["areas"].get(area) for r in runs]
+        trials = sum(c["n"] for c in cells if c)
+        successes = sum(c["success_rate"] * c["n"] for c in cells if c)
+        rates.append(successes / trials if trials else float("nan"))
+    return " / ".join(trial_stats.format_rate(r) for r in rates)
+
+
 def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTimer, settings: dict) -> Path:
-    """`<out>/report.md` from the evaluations in `rows` (dicts with model, demos, distractors, table)."""
+    """`<out>/report.md` from the evaluations in `rows` (dicts with model, demos, distractors, seed, table;
+    several rows per model, count and level when the study trained several seeds)."""
     from lerobot_tairnn.figures import plot_data_efficiency
 
     output_dir = Path(output_dir)
@@ -155,13 +207,28 @@ def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTime
     figure_paths = [
         plot_data_efficiency(rows, output_dir / "figures" / f"data_efficiency_{lv}.png", lv) for lv in levels
     ]
-    by_key = {(r["model"], r["demos"], r["distractors"]): r["table"] for r in rows}
+    by_key: dict[tuple, list[dict]] = {}
+    for r in rows:
+        by_key.setdefault((r["model"], r["demos"], r["distractors"]), []).append(r)
     demos_list = sorted({r["demos"] for r in rows})
+    several_seeds = any(len(runs) > 1 for runs in by_key.values())
 
     header = (
         "| Model | Demos | "
         + " | ".join(f"Success ({lv}) | Min distance [mm] ({lv})" for lv in levels)
         + " |"
+    )
+    spread = (
+        "mean ± SD over the training seeds, each run counting once"
+        if several_seeds
+        else "mean ± SD over the trials"
+    )
+    seed_note = (
+        " (per seed and paired by seed below)."
+        if several_seeds
+        else ". One training seed per cell moves a model by several mm (README, Results): `--training_seeds "
+        "1000 2000 3000` trains more, and `python scripts/seed_table.py` pools the evaluations of runs on other "
+        "seeds."
     )
     lines = [
         "# Data efficiency and robustness: SARNN vs TAIRNN",
@@ -171,58 +238,90 @@ def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTime
         f"- Machine: {demo.machine_description()}",
         f"- Demonstrations: {', '.join(map(str, demos_list))} scripted episodes recorded with distractors "
         f"`paper`, seed base {settings['seed']} (smaller datasets are prefixes of larger ones); each model "
-        "trained once per count with configs/train_<model>_quick.json"
+        f"trained with configs/train_<model>_quick.json on {seeds_text(rows)}"
         + training_steps_text(settings.get("train_steps", {}))
-        + ". One training seed per cell moves a model by several mm (README, Results): "
-        "`python scripts/seed_table.py` pools the evaluations of runs on other seeds.",
+        + seed_note,
         f"- Evaluation: 5 areas × {settings['trials_per_area']} trials × {settings['steps']} steps per "
         "disturbance level; identical initial conditions for every model and count.",
         "",
-        "## Overall success rate and minimum distance (mean ± SD)",
+        f"## Overall success rate and minimum distance ({spread})",
         "",
         header,
         "|---|---|" + "---|---|" * len(levels),
     ]
     for model in demo.MODELS:
         for n in demos_list:
-            cells = []
-            for lv in levels:
-                t = by_key.get((model, n, lv))
-                if t is None:
-                    cells += ["—", "—"]
-                else:
-                    o = t["overall"]
-                    cells += [
-                        trial_stats.format_rate(o["success_rate"]),
-                        trial_stats.format_mean_sd(o["min_distance_mm"], 2),
-                    ]
+            cells = [c for lv in levels for c in cell_text(by_key.get((model, n, lv), []))]
             lines.append(f"| {model.upper()} | {n} | " + " | ".join(cells) + " |")
     lines += ["", *[f"![data efficiency]({p.relative_to(output_dir)})" for p in figure_paths], ""]
+    if several_seeds:
+        lines += [
+            "## Per training seed (min distance, mean ± SD over the trials; success)",
+            "",
+            "| Model | Demos | Training seed | " + " | ".join(levels) + " |",
+            "|---|---|---|" + "---|" * len(levels),
+        ]
+        for model in demo.MODELS:
+            for n in demos_list:
+                for seed in sorted({r["seed"] for r in rows if r["model"] == model and r["demos"] == n}):
+                    cells = []
+                    for lv in levels:
+                        run = [r for r in by_key.get((model, n, lv), []) if r["seed"] == seed]
+                        o = run[0]["table"]["overall"] if run else None
+                        cells.append(
+                            f"{trial_stats.format_mean_sd(o['min_distance_mm'], 2)} mm, "
+                            f"{trial_stats.format_rate(o['success_rate'])}"
+                            if o
+                            else "—"
+                        )
+                    lines.append(f"| {model.upper()} | {n} | {seed} | " + " | ".join(cells) + " |")
+        lines += [
+            "",
+            "TAIRNN − SARNN in min distance, mean ± SE of the per-seed differences (seeds paired):",
+            "",
+            "| Demos | " + " | ".join(levels) + " |",
+            "|---|" + "---|" * len(levels),
+        ]
+        for n in demos_list:
+            cells = [
+                difference_text(by_key.get(("sarnn", n, lv), []) + by_key.get(("tairnn", n, lv), []))
+                for lv in levels
+            ]
+            lines.append(f"| {n} | " + " | ".join(cells) + " |")
+        lines += [
+            "",
+            "Success per area, all trials of all seeds pooled (I / II / III / IV / V):",
+            "",
+            "| Model | Demos | " + " | ".join(levels) + " |",
+            "|---|---|" + "---|" * len(levels),
+        ]
+        for model in demo.MODELS:
+            for n in demos_list:
+                cells = [pooled_area_success(by_key.get((model, n, lv), [])) for lv in levels]
+                lines.append(f"| {model.upper()} | {n} | " + " | ".join(cells) + " |")
+        lines.append("")
+    seed_column = " Training seed |" if several_seeds else ""
     lines += [
         f"## Target: TAIRNN ≥ {100 * SUCCESS_TARGET:.0f} % success in every area",
         "",
-        "| Model | Demos | Distractors | Success I / II / III / IV / V | Every area ≥ 80 % |",
-        "|---|---|---|---|---|",
+        f"| Model | Demos | Distractors |{seed_column} Success I / II / III / IV / V | Every area ≥ 80 % |",
+        "|---|---|---|" + ("---|" if several_seeds else "") + "---|---|",
     ]
+    met = []
     for model in demo.MODELS:
         for n in demos_list:
             for lv in levels:
-                t = by_key.get((model, n, lv))
-                if t is None:
-                    continue
-                ok, text = per_area_success_check(t)
-                lines.append(f"| {model.upper()} | {n} | {lv} | {text} | {'yes' if ok else 'no'} |")
-    met = [
-        (n, lv)
-        for n in demos_list
-        for lv in levels
-        if (t := by_key.get(("tairnn", n, lv))) is not None and per_area_success_check(t)[0]
-    ]
+                for run in sorted(by_key.get((model, n, lv), []), key=lambda r: r.get("seed") or 0):
+                    ok, text = per_area_success_check(run["table"])
+                    seed = f" {run.get('seed')} |" if several_seeds else ""
+                    lines.append(f"| {model.upper()} | {n} | {lv} |{seed} {text} | {'yes' if ok else 'no'} |")
+                    if ok and model == "tairnn":
+                        met.append(
+                            f"{n} demos / {lv}" + (f" (seed {run.get('seed')})" if several_seeds else "")
+                        )
     lines += [
         "",
-        "TAIRNN meets the target with: "
-        + (", ".join(f"{n} demos / {lv}" for n, lv in met) if met else "none of the runs")
-        + ".",
+        "TAIRNN meets the target with: " + (", ".join(met) if met else "none of the runs") + ".",
         "",
         "## Stages",
         "",
@@ -232,6 +331,15 @@ def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTime
     path = output_dir / "report.md"
     path.write_text("\n".join(lines))
     return path
+
+
+def seed_tag(seed: int | None) -> str:
+    """The suffix of a run's folders: none for the config's own training seed (None), `-seed<S>` otherwise."""
+    return "" if seed is None else f"-seed{seed}"
+
+
+def run_name(model: str, demos: int, distractors: str, seed: int | None = None) -> str:
+    return f"{model}-{demos}demos{seed_tag(seed)}-{distractors}"
 
 
 def run_study(
@@ -246,12 +354,22 @@ def run_study(
     config_dir: Path | None = None,
     force: bool = False,
     steps_growth: float = STEPS_GROWTH_PER_TRIPLING,
+    training_seeds: Sequence[int] | None = None,
 ) -> Path:
     """The whole `make study` pipeline; returns the report path. `steps` is per evaluation trial; the
-    training steps follow `training_steps` with `steps_growth` (0: the presets' steps for every count)."""
+    training steps follow `training_steps` with `steps_growth` (0: the presets' steps for every count).
+    `training_seeds` trains every model and count once per seed (default: the configs' own seed)."""
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     timer = demo.StageTimer(output_dir)
+    config_seeds = {m: configured_seed(demo.train_config_path(m, config_dir)) for m in demo.MODELS}
+    # A seed the config already sets keeps the plain folder names, so one-seed studies (and make demo's
+    # runs) are reused when more seeds are asked for. Seed-major order: the side-by-side pairs are one seed.
+    runs = [
+        (m, None if s == config_seeds[m] else s)
+        for s in dict.fromkeys(training_seeds or [None])
+        for m in demo.MODELS
+    ]
     rows = []
     train_steps = {}
     for n in demos:
@@ -262,48 +380,54 @@ def run_study(
         reuse_demo = (
             demo_dir is not None
             and not force
+            and any(s is None for _, s in runs)
             and demo_run_reusable(demo_dir, n, seed, config_dir, train_steps[n])
         )
+        repo_id = f"local/forceps{n}"
+        train_dirs = {(m, s): output_dir / "train" / f"{m}-{n}demos{seed_tag(s)}" for m, s in runs}
         if reuse_demo:
             log.info("reusing the demo run in %s for %d demonstrations", demo_dir, n)
-            train_dirs = {m: Path(demo_dir) / "train" / m for m in demo.MODELS}
+            data_root = Path(demo_dir) / "data"
+            train_dirs.update({(m, None): Path(demo_dir) / "train" / m for m in demo.MODELS})
         else:
             data_root = output_dir / "data" / f"forceps{n}"
-            repo_id = f"local/forceps{n}"
             timer.run(
                 f"record {n}",
                 lambda r=data_root, n=n, rid=repo_id: demo.record_dataset(r, n, seed, force, rid),
             )
-            train_dirs = {m: output_dir / "train" / f"{m}-{n}demos" for m in demo.MODELS}
-            jobs = [
-                TrainJob(
-                    m,
-                    data_root,
-                    train_dirs[m],
-                    demo.train_config_path(m, config_dir),
-                    repo_id,
-                    train_steps[n][m],
-                )
-                for m in demo.MODELS
-            ]
+        jobs = [
+            TrainJob(
+                m,
+                data_root,
+                train_dirs[m, s],
+                demo.train_config_path(m, config_dir),
+                repo_id,
+                train_steps[n][m],
+                s,
+            )
+            for m, s in runs
+            if not (reuse_demo and s is None)
+        ]
+        if jobs:
             timer.run(f"train {n}", lambda jobs=jobs: demo.train_models(jobs, force))
         for lv in levels:
-            for m in demo.MODELS:
-                eval_dir = output_dir / run_name(m, n, lv)
-                if reuse_demo:
+            for m, s in runs:
+                eval_dir = output_dir / run_name(m, n, lv, s)
+                checkpoint = checkpoint_path(train_dirs[m, s])
+                if reuse_demo and s is None:
                     adopt_demo_evaluation(
                         Path(demo_dir) / demo.eval_dir_name(m, lv),
                         eval_dir,
-                        checkpoint_path(train_dirs[m]),
+                        checkpoint,
                         lv,
                         trials_per_area,
                         seed,
                         steps,
                     )
                 timer.run(
-                    f"eval {m} {n} ({lv})",
-                    lambda m=m, d=eval_dir, lv=lv, td=train_dirs: demo.evaluate_model(
-                        checkpoint_path(td[m]),
+                    f"eval {m} {n}{'' if s is None else f' seed {s}'} ({lv})",
+                    lambda c=checkpoint, d=eval_dir, lv=lv: demo.evaluate_model(
+                        c,
                         d,
                         lv,
                         trials_per_area,
@@ -319,6 +443,7 @@ def run_study(
                         "model": m,
                         "demos": n,
                         "distractors": lv,
+                        "seed": config_seeds[m] if s is None else s,
                         "table": demo.load_json(eval_dir / "table1.json"),
                     }
                 )
@@ -347,6 +472,13 @@ def main(argv: Sequence[str] | None = None) -> None:
         help="training steps added per tripling of the demonstrations, as a share of the preset's "
         "(0.5: 1,500 / 2,250 / 3,000 for 15 / 45 / 135; 0 trains every count for the preset's steps)",
     )
+    parser.add_argument(
+        "--training_seeds",
+        type=int,
+        nargs="+",
+        help="train every model and count once per training seed, and report the mean and SD over the "
+        "runs (default: the configs' seed, one run per cell); e.g. 1000 2000 3000",
+    )
     demo.add_run_arguments(parser)
     args = parser.parse_args(argv)
     demo.setup_logging()
@@ -362,6 +494,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         args.config_dir,
         args.force,
         args.steps_growth,
+        args.training_seeds,
     )
     print(f"wrote {report}")
 

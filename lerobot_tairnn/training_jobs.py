@@ -52,6 +52,11 @@ def configured_steps(config_path: Path) -> int | None:
     return int(steps) if steps is not None else None
 
 
+def configured_seed(config_path: Path) -> int:
+    """The training seed a train config json gives lerobot-train (LeRobot's default when it sets none)."""
+    return int(resolved_train_config(config_path)["seed"])
+
+
 def last_checkpoint_step(train_dir: Path) -> int | None:
     """Step of the `last` checkpoint of a training run, None when it has none."""
     last = Path(train_dir) / "checkpoints" / "last"
@@ -151,22 +156,26 @@ def dataset_change(train_dir: Path, data_root: Path) -> str | None:
     return f"the dataset at {data_root} was recorded again after the run started"
 
 
-def changed_settings(train_dir: Path, config_path: Path, steps: int | None = None) -> list[str]:
-    """What `config_path` (with `steps` in place of its own, when given) now sets differently from what the
-    run at `train_dir` was trained with (empty when it has no checkpoint yet)."""
+def changed_settings(
+    train_dir: Path, config_path: Path, steps: int | None = None, seed: int | None = None
+) -> list[str]:
+    """What `config_path` (with `steps` and `seed` in place of its own, when given) now sets differently from
+    what the run at `train_dir` was trained with (empty when it has no checkpoint yet)."""
     if last_checkpoint_step(train_dir) is None:
         return []
     saved = json.loads((checkpoint_path(train_dir) / "train_config.json").read_text())
     wanted = resolved_train_config(config_path)
     if steps is not None:
         wanted["steps"] = steps
+    if seed is not None:
+        wanted["seed"] = seed
     return config_differences(wanted, saved)
 
 
 @dataclass
 class TrainJob:
     """One lerobot-train run: `model` trained on the dataset at `data_root` into `train_dir`, for `steps`
-    optimiser steps (None: as many as the config sets)."""
+    optimiser steps with training seed `seed` (None: what the config sets)."""
 
     model: str
     data_root: Path
@@ -174,6 +183,12 @@ class TrainJob:
     config_path: Path
     repo_id: str
     steps: int | None = None
+    seed: int | None = None
+
+    @property
+    def name(self) -> str:
+        """The model, and the seed when the job sets one: several seeds of a model can run in one batch."""
+        return self.model if self.seed is None else f"{self.model} seed {self.seed}"
 
     @property
     def log_path(self) -> Path:
@@ -185,14 +200,15 @@ class TrainJob:
 
     @property
     def settings_source(self) -> str:
-        return f"{self.config_path}" + (f" with --steps={self.steps}" if self.steps is not None else "")
+        flags = [f"--{k}={v}" for k, v in (("steps", self.steps), ("seed", self.seed)) if v is not None]
+        return f"{self.config_path}" + (f" with {' '.join(flags)}" if flags else "")
 
     def reuse_problem(self) -> str | None:
         """Why the run already at `train_dir` must not be reused or resumed, with the fix (None when it may,
         or when there is none): other settings than the config (and `steps`) ask for, or another recording of
         the data."""
         train_dir = Path(self.train_dir)
-        differences = changed_settings(train_dir, self.config_path, self.steps)
+        differences = changed_settings(train_dir, self.config_path, self.steps, self.seed)
         if differences:
             return (
                 f"{train_dir} was trained with other settings than {self.settings_source} asks for ("
@@ -219,11 +235,11 @@ class TrainJob:
         if problem:
             raise ValueError(problem)
         if self.finished():
-            log.info("%s already trained at %s: reused", self.model, checkpoint_path(train_dir))
+            log.info("%s already trained at %s: reused", self.name, checkpoint_path(train_dir))
             return None
         if last_checkpoint_step(train_dir) is not None:
             resume_config = checkpoint_path(train_dir) / "train_config.json"
-            log.info("resuming %s from %s", self.model, resume_config)
+            log.info("resuming %s from %s", self.name, resume_config)
             return [console_script("lerobot-train"), f"--config_path={resume_config}", "--resume=true"]
         if train_dir.exists():  # a run killed before its first checkpoint: start over
             shutil.rmtree(train_dir)
@@ -240,6 +256,7 @@ class TrainJob:
             f"--dataset.root={self.data_root}",
             f"--output_dir={train_dir}",
             *([f"--steps={self.steps}"] if self.steps is not None else []),
+            *([f"--seed={self.seed}"] if self.seed is not None else []),
         ]
 
 
@@ -277,11 +294,11 @@ def run_training_jobs(jobs: Sequence[TrainJob], force: bool = False, parallel: i
     """Run every unfinished job with the stock lerobot-train, up to `parallel` at once (default: as many
     as there are jobs and cores), each with an equal share of the cores.
 
-    Returns {model: "ran" | "reused"}. Raises when a run fails, after the others have finished, naming the
+    Returns {job name: "ran" | "reused"} (the name is the model, with the seed when the job sets one). Raises when a run fails, after the others have finished, naming the
     log that holds its output.
     """
     pending = [(job, cmd) for job in jobs if (cmd := job.command(force)) is not None]
-    status = {job.model: "reused" for job in jobs}
+    status = {job.name: "reused" for job in jobs}
     if not pending:
         return status
     parallel = max(1, min(parallel or cores(), len(pending)))
@@ -299,12 +316,12 @@ def run_training_jobs(jobs: Sequence[TrainJob], force: bool = False, parallel: i
                 with open(job.log_path, "ab" if resume else "wb") as out:
                     process = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
                 running.append((job, process))
-                bars[job.model] = tqdm(desc=f"train {job.model}", unit="step", position=len(bars), leave=True)
+                bars[job.name] = tqdm(desc=f"train {job.name}", unit="step", position=len(bars), leave=True)
             time.sleep(2.0)
             for job, process in list(running):
                 progress = read_progress(job.log_path)
                 if progress is not None:
-                    bar = bars[job.model]
+                    bar = bars[job.name]
                     bar.total = progress[1]
                     bar.update(progress[0] - bar.n)
                 if process.poll() is None:
@@ -314,13 +331,13 @@ def run_training_jobs(jobs: Sequence[TrainJob], force: bool = False, parallel: i
                     failed.append(job)
                     log.error(
                         "lerobot-train for %s failed (exit %s); its output is in %s:\n%s",
-                        job.model,
+                        job.name,
                         process.returncode,
                         job.log_path,
                         log_tail(job.log_path),
                     )
                 else:
-                    status[job.model] = "ran"
+                    status[job.name] = "ran"
     finally:
         for _, process in running:  # interrupted: stop the children, their checkpoints stay for a resume
             process.terminate()
@@ -329,6 +346,6 @@ def run_training_jobs(jobs: Sequence[TrainJob], force: bool = False, parallel: i
     if failed:
         raise RuntimeError(
             "training failed for "
-            + ", ".join(f"{job.model} (see {job.log_path})" for job in jobs if job in failed)
+            + ", ".join(f"{job.name} (see {job.log_path})" for job in jobs if job in failed)
         )
     return status

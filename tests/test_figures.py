@@ -183,6 +183,44 @@ def test_demo_and_study_reports_from_saved_runs(tmp_path):
     settings["train_steps"] = {15: {"sarnn": 1500, "tairnn": 1500}, 45: {"sarnn": 2250, "tairnn": 2250}}
     report = study.write_study_report(tmp_path / "study", rows, demo.StageTimer(tmp_path / "study"), settings)
     text = report.read_text()
-    assert "quick.json, for 1500 / 2250 optimiser steps with 15 / 45 demonstrations." in text
+    assert "seed, for 1500 / 2250 optimiser steps with 15 / 45 demonstrations. One training seed" in text
     assert "| TAIRNN | 45 | paper |" in text and "Every area ≥ 80 %" in text
     assert (tmp_path / "study" / "figures" / "data_efficiency_paper.png").is_file()
+
+
+def test_the_study_report_pools_training_seeds_and_pairs_them(tmp_path):
+    from lerobot_tairnn import demo, study
+
+    def table(distance: float, success: float, area_success: float) -> dict:
+        areas = {a: {"success_rate": area_success, "n": 10} for a in AREAS}
+        overall = {
+            "min_distance_mm": {"mean": distance, "sd": 1.0},
+            "success_rate": success,
+            "steps_to_min": {"mean": 40.0, "sd": 5.0},
+        }
+        return {"overall": overall, "areas": areas}
+
+    # SARNN 10 / 14 mm, TAIRNN 9 / 11 mm on seeds 1000 / 2000: TAIRNN 1 and 3 mm closer
+    runs = {("sarnn", 1000): (10.0, 0.6), ("sarnn", 2000): (14.0, 0.4), ("tairnn", 1000): (9.0, 0.7)}
+    runs[("tairnn", 2000)] = (11.0, 0.9)
+    rows = [
+        {
+            "model": m,
+            "demos": 45,
+            "distractors": "paper",
+            "seed": s,
+            "table": table(d, r, 0.9 if (m, s) == ("tairnn", 2000) else 0.5),
+        }
+        for (m, s), (d, r) in runs.items()
+    ]
+    settings = {"trials_per_area": 10, "seed": 0, "steps": 100, "train_steps": {}}
+    text = study.write_study_report(tmp_path, rows, demo.StageTimer(tmp_path), settings).read_text()
+    assert "on training seeds 1000 / 2000" in text
+    assert "mean ± SD over the training seeds" in text
+    assert "| SARNN | 45 | 50.0 ± 14.1 % | 12.00 ± 2.83 |" in text
+    assert "| TAIRNN | 45 | 80.0 ± 14.1 % | 10.00 ± 1.41 |" in text
+    assert "| TAIRNN | 45 | 2000 | 11.00 ± 1.00 mm, 90 % |" in text
+    assert "| 45 | -2.00 ± 1.00 mm (2) |" in text  # mean of -1 and -3, SE = SD / sqrt(2)
+    assert "| TAIRNN | 45 | paper | 2000 | 90 % / 90 % / 90 % / 90 % / 90 % | yes |" in text
+    assert "| TAIRNN | 45 | 70 % / 70 % / 70 % / 70 % / 70 % |" in text  # 5 + 9 of 20 trials per area
+    assert "TAIRNN meets the target with: 45 demos / paper (seed 2000)." in text

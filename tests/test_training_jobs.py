@@ -229,3 +229,70 @@ def test_the_study_gives_each_model_the_same_steps_growing_with_the_data(tmp_pat
         15: {"sarnn": 1500, "tairnn": 1500},
         135: {"sarnn": 3000, "tairnn": 3000},
     }
+
+
+def test_a_job_on_another_training_seed_asks_for_it_and_reuses_only_a_run_with_it(tmp_path):
+    config_path = CONFIGS / "train_tairnn_quick.json"
+    job = TrainJob("tairnn", tmp_path / "data", tmp_path / "train" / "t", config_path, "local/x", seed=2000)
+    assert job.name == "tairnn seed 2000"
+    assert "--seed=2000" in job.command()
+    trained = resolved_train_config(config_path)  # the config's own seed, 1000
+    fake_finished_run(job.train_dir, trained)
+    with pytest.raises(ValueError, match=r"with --seed=2000 asks for \(seed: 1000 -> 2000\)\. Delete"):
+        job.command()
+    shutil.rmtree(job.train_dir)
+    fake_finished_run(job.train_dir, {**trained, "seed": 2000})
+    assert run_training_jobs([job]) == {"tairnn seed 2000": "reused"}
+
+
+def fake_study(tmp_path, monkeypatch, reuse_demo: bool, **kwargs) -> tuple[list, list, dict]:
+    """run_study with recording, training and evaluation replaced by records of what it asked for."""
+    from lerobot_tairnn import demo, study
+
+    jobs, evals, captured = [], [], {}
+    monkeypatch.setattr(demo, "record_dataset", lambda *args: "ran")
+    monkeypatch.setattr(demo, "train_models", lambda js, force: jobs.extend(js) or "ran")
+    monkeypatch.setattr(demo, "evaluate_model", lambda c, d, *args, **kw: evals.append((c, d)) or "ran")
+    monkeypatch.setattr(demo, "load_json", lambda path: {})
+    monkeypatch.setattr(study, "demo_run_reusable", lambda *args: reuse_demo)
+    monkeypatch.setattr(study, "adopt_demo_evaluation", lambda *args: False)
+    monkeypatch.setattr(
+        study, "write_study_report", lambda out, rows, t, s: captured.update(rows=rows) or out
+    )
+    study.run_study(tmp_path / "study", levels=("paper",), demo_dir=tmp_path / "demo", **kwargs)
+    return jobs, evals, captured["rows"]
+
+
+def test_the_study_trains_and_evaluates_each_training_seed_in_its_own_folders(tmp_path, monkeypatch):
+    jobs, evals, rows = fake_study(tmp_path, monkeypatch, False, demos=(45,), training_seeds=(1000, 2000))
+    train = tmp_path / "study" / "train"
+    # the configs' own seed keeps the one-seed study's folders (so they are reused); pairs are one seed
+    assert [(j.model, j.seed, j.train_dir) for j in jobs] == [
+        ("sarnn", None, train / "sarnn-45demos"),
+        ("tairnn", None, train / "tairnn-45demos"),
+        ("sarnn", 2000, train / "sarnn-45demos-seed2000"),
+        ("tairnn", 2000, train / "tairnn-45demos-seed2000"),
+    ]
+    assert {j.steps for j in jobs} == {2250}
+    assert [d.name for _, d in evals] == [
+        "sarnn-45demos-paper",
+        "tairnn-45demos-paper",
+        "sarnn-45demos-seed2000-paper",
+        "tairnn-45demos-seed2000-paper",
+    ]
+    assert evals[3][0] == train / "tairnn-45demos-seed2000" / "checkpoints" / "last" / "pretrained_model"
+    assert [(r["model"], r["seed"]) for r in rows] == [
+        ("sarnn", 1000),
+        ("tairnn", 1000),
+        ("sarnn", 2000),
+        ("tairnn", 2000),
+    ]
+
+
+def test_the_study_trains_other_seeds_on_the_demos_data_beside_its_reused_runs(tmp_path, monkeypatch):
+    jobs, evals, _ = fake_study(tmp_path, monkeypatch, True, demos=(15,), training_seeds=(3000, 1000))
+    assert [(j.model, j.seed, j.data_root) for j in jobs] == [
+        ("sarnn", 3000, tmp_path / "demo" / "data"),
+        ("tairnn", 3000, tmp_path / "demo" / "data"),
+    ]
+    assert evals[2][0] == tmp_path / "demo" / "train" / "sarnn" / "checkpoints" / "last" / "pretrained_model"
