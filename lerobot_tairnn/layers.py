@@ -12,6 +12,8 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
+from lerobot_tairnn.fused_conv import run_conv_leaky_relu_layers
+
 # The reference SARNN uses LeakyReLU(0.3) after every layer. In place: nothing else reads a convolution's
 # output and its backward needs only the result (slope > 0); measured 1.10x (fp32) and 1.04x (bf16) faster
 # training on the reference shapes, 1.00-1.03x on the quick ones.
@@ -114,7 +116,7 @@ class ConvEncoder(nn.Module):
         # oneDNN's CPU convolutions train 1.0-1.15x (the quick preset's 14x14 maps) to 1.4-1.7x (the reference
         # 58x58 maps) faster on channels-last activations; a conv's output keeps its input's memory format, so
         # converting the input is enough (the weights stay contiguous, as safetensors checkpoints need).
-        return self.net(image.contiguous(memory_format=torch.channels_last))
+        return run_conv_leaky_relu_layers(self.net, image.contiguous(memory_format=torch.channels_last))
 
 
 def coordinate_grid(height: int, width: int, device=None, dtype=None) -> tuple[Tensor, Tensor]:
@@ -188,7 +190,9 @@ class ImageDecoder(nn.Module):
         self.net = nn.Sequential(*layers)
 
     def forward(self, weighted_features: Tensor) -> Tensor:
-        return self.net(weighted_features.contiguous(memory_format=torch.channels_last))
+        return run_conv_leaky_relu_layers(
+            self.net, weighted_features.contiguous(memory_format=torch.channels_last)
+        )
 
 
 def quaternion_to_rotation_matrix(quaternion_wxyz: Tensor) -> Tensor:
