@@ -14,10 +14,24 @@ step. Elsewhere (another device, a padding mode other than zeros, a PyTorch buil
 plain modules run.
 """
 
+import contextlib
 import functools
 
 import torch
 from torch import Tensor, nn
+
+_enabled = True
+
+
+@contextlib.contextmanager
+def fusion(enabled: bool):
+    """Turn the fused layers on or off inside the block (benchmarks compare the two)."""
+    global _enabled
+    previous, _enabled = _enabled, enabled
+    try:
+        yield
+    finally:
+        _enabled = previous
 
 
 class ConvLeakyReLUFunction(torch.autograd.Function):
@@ -73,13 +87,14 @@ def fused_kernel_available() -> bool:
             x, w, b, [0, 0], [0, 0], [1, 1], [1, 1], 1, "leaky_relu", [0.1], ""
         )
         return True
-    except (AttributeError, RuntimeError, NotImplementedError):
+    except (AttributeError, RuntimeError, NotImplementedError, TypeError):
         return False
 
 
 def fusable(conv: nn.Module, x: Tensor) -> bool:
     return (
-        torch.is_grad_enabled()
+        _enabled
+        and torch.is_grad_enabled()
         and x.device.type == "cpu"
         and isinstance(conv, (nn.Conv2d, nn.ConvTranspose2d))
         and conv.padding_mode == "zeros"

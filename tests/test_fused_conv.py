@@ -12,14 +12,14 @@ pytestmark = pytest.mark.skipif(
 
 
 def outputs_and_gradients(module, inputs, fused: bool, monkeypatch, amp: bool = False):
-    monkeypatch.setattr(fused_conv, "fused_kernel_available", lambda: fused)
     calls = []
     original = fused_conv.ConvLeakyReLUFunction.apply
-    monkeypatch.setattr(fused_conv.ConvLeakyReLUFunction, "apply", lambda *a: calls.append(1) or original(*a))
     module.zero_grad()
     x = inputs.clone().requires_grad_(True)
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
-        out = module(x)
+    with monkeypatch.context() as patch:
+        patch.setattr(fused_conv.ConvLeakyReLUFunction, "apply", lambda *a: calls.append(1) or original(*a))
+        with fused_conv.fusion(fused), torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
+            out = module(x)
     weights = torch.linspace(-1.0, 1.0, out.numel()).view_as(out)  # both signs of every LeakyReLU slope
     (out.float() * weights).sum().backward()
     assert len(calls) == (len(module.net) // 2 if fused else 0)
