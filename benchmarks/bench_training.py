@@ -24,6 +24,7 @@ import torch
 from lerobot.configs import FeatureType, PolicyFeature
 from torch.utils.flop_counter import FlopCounterMode, conv_flop_count, register_flop_formula
 
+from lerobot_tairnn.fused_conv import fused_kernel_available
 from lerobot_tairnn.policies.sarnn import SARNNConfig, SARNNPolicy
 from lerobot_tairnn.policies.tairnn import TAIRNNConfig, TAIRNNPolicy
 
@@ -37,14 +38,15 @@ OUTPUTS = {"action": PolicyFeature(FeatureType.ACTION, (7,))}
 
 # Training fuses each convolution with its LeakyReLU (lerobot_tairnn/fused_conv.py) through oneDNN ops the
 # FLOP counter has no formula for; they do the work of the convolutions they replace.
-@register_flop_formula(torch.ops.mkldnn._convolution_pointwise)
-def _fused_conv_flop(x_shape, w_shape, *args, out_shape=None, **kwargs) -> int:
-    return conv_flop_count(x_shape, w_shape, out_shape, transposed=False)
+if fused_kernel_available():
 
+    @register_flop_formula(torch.ops.mkldnn._convolution_pointwise)
+    def _fused_conv_flop(x_shape, w_shape, *args, out_shape=None, **kwargs) -> int:
+        return conv_flop_count(x_shape, w_shape, out_shape, transposed=False)
 
-@register_flop_formula(torch.ops.mkldnn._convolution_transpose_pointwise)
-def _fused_conv_transpose_flop(x_shape, w_shape, *args, out_shape=None, **kwargs) -> int:
-    return conv_flop_count(x_shape, w_shape, out_shape, transposed=True)
+    @register_flop_formula(torch.ops.mkldnn._convolution_transpose_pointwise)
+    def _fused_conv_transpose_flop(x_shape, w_shape, *args, out_shape=None, **kwargs) -> int:
+        return conv_flop_count(x_shape, w_shape, out_shape, transposed=True)
 
 
 def make_policy(name: str, **overrides):

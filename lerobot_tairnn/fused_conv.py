@@ -5,7 +5,8 @@ activations (up to 28 MB per layer for a batch of 120 frames), and in bfloat16 i
 convolution before it (torch.profiler: a sixth of a training step). oneDNN can apply it while the convolution
 writes its output (a post-op: PyTorch's `mkldnn::_convolution_pointwise`, which inductor uses for the same
 fusion), so the pass goes away. The backward is PyTorch's own: LeakyReLU's gradient from the saved output
-(the slope is positive, so the output has the input's sign), then `convolution_backward`.
+(the slope is positive, so the output has the input's sign), then `convolution_backward`, except for the bias
+gradient of a transposed convolution, which is summed directly (see `backward`).
 
 Used only while autograd records (training): under no_grad (select_action, the evaluators) the layers run as
 plain modules, so evaluations are not changed by it at all. In fp32 the fused forward equals the plain one bit

@@ -196,6 +196,11 @@ def pooled_area_success(runs: list[dict]) -> str:
     return " / ".join(trial_stats.format_rate(r) for r in rates)
 
 
+def table_head(*columns: str) -> list[str]:
+    """The header and separator lines of a markdown table."""
+    return ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+
+
 def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTimer, settings: dict) -> Path:
     """`<out>/report.md` from the evaluations in `rows` (dicts with model, demos, distractors, seed, table;
     several rows per model, count and level when the study trained several seeds)."""
@@ -213,11 +218,6 @@ def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTime
     demos_list = sorted({r["demos"] for r in rows})
     several_seeds = any(len(runs) > 1 for runs in by_key.values())
 
-    header = (
-        "| Model | Demos | "
-        + " | ".join(f"Success ({lv}) | Min distance [mm] ({lv})" for lv in levels)
-        + " |"
-    )
     spread = (
         "mean ± SD over the training seeds, each run counting once"
         if several_seeds
@@ -246,8 +246,9 @@ def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTime
         "",
         f"## Overall success rate and minimum distance ({spread})",
         "",
-        header,
-        "|---|---|" + "---|---|" * len(levels),
+        *table_head(
+            "Model", "Demos", *[f"{m} ({lv})" for lv in levels for m in ("Success", "Min distance [mm]")]
+        ),
     ]
     for model in demo.MODELS:
         for n in demos_list:
@@ -258,8 +259,7 @@ def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTime
         lines += [
             "## Per training seed (min distance, mean ± SD over the trials; success)",
             "",
-            "| Model | Demos | Training seed | " + " | ".join(levels) + " |",
-            "|---|---|---|" + "---|" * len(levels),
+            *table_head("Model", "Demos", "Training seed", *levels),
         ]
         for model in demo.MODELS:
             for n in demos_list:
@@ -279,8 +279,7 @@ def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTime
             "",
             "TAIRNN − SARNN in min distance, mean ± SE of the per-seed differences (seeds paired):",
             "",
-            "| Demos | " + " | ".join(levels) + " |",
-            "|---|" + "---|" * len(levels),
+            *table_head("Demos", *levels),
         ]
         for n in demos_list:
             cells = [
@@ -292,20 +291,25 @@ def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTime
             "",
             "Success per area, all trials of all seeds pooled (I / II / III / IV / V):",
             "",
-            "| Model | Demos | " + " | ".join(levels) + " |",
-            "|---|---|" + "---|" * len(levels),
+            *table_head("Model", "Demos", *levels),
         ]
         for model in demo.MODELS:
             for n in demos_list:
                 cells = [pooled_area_success(by_key.get((model, n, lv), [])) for lv in levels]
                 lines.append(f"| {model.upper()} | {n} | " + " | ".join(cells) + " |")
         lines.append("")
-    seed_column = " Training seed |" if several_seeds else ""
+    seed_column = ["Training seed"] if several_seeds else []
     lines += [
         f"## Target: TAIRNN ≥ {100 * SUCCESS_TARGET:.0f} % success in every area",
         "",
-        f"| Model | Demos | Distractors |{seed_column} Success I / II / III / IV / V | Every area ≥ 80 % |",
-        "|---|---|---|" + ("---|" if several_seeds else "") + "---|---|",
+        *table_head(
+            "Model",
+            "Demos",
+            "Distractors",
+            *seed_column,
+            "Success I / II / III / IV / V",
+            "Every area ≥ 80 %",
+        ),
     ]
     met = []
     for model in demo.MODELS:

@@ -296,3 +296,17 @@ def test_the_study_trains_other_seeds_on_the_demos_data_beside_its_reused_runs(t
         ("tairnn", 3000, tmp_path / "demo" / "data"),
     ]
     assert evals[2][0] == tmp_path / "demo" / "train" / "sarnn" / "checkpoints" / "last" / "pretrained_model"
+
+
+def test_the_study_command_passes_the_training_seeds(monkeypatch, tmp_path):
+    from lerobot_tairnn import study
+
+    captured = {}
+    monkeypatch.setattr(
+        study, "run_study", lambda *args: captured.update(args=args) or tmp_path / "report.md"
+    )
+    study.main(["--demos", "15", "--training_seeds", "1000", "2000", "--output_dir", str(tmp_path)])
+    assert captured["args"][0] == tmp_path and captured["args"][1] == [15]
+    assert captured["args"][-1] == [1000, 2000]
+    study.main(["--output_dir", str(tmp_path)])
+    assert captured["args"][-1] is None  # the configs' own seed
