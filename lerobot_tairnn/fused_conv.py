@@ -58,7 +58,7 @@ class ConvLeakyReLUFunction(torch.autograd.Function):
         stride, padding, output_padding, transposed, slope, channels = ctx.geometry
         need_x, need_weight, need_bias = ctx.needs_input_grad[:3]
         grad = torch.ops.aten.leaky_relu_backward(grad, y, slope, True)
-        # PyTorch's bias gradient of a transposed convolution took 25 ms here on bfloat16 channels-last outputs
+        # PyTorch's bias gradient of a transposed convolution took 25 ms here on bfloat16 channels-last maps
         # (6 -> 32 channels, 120 frames of 60x60), against 1.2 ms for the same sum as a plain reduction.
         grad_x, grad_weight, grad_bias = torch.ops.aten.convolution_backward(
             grad,

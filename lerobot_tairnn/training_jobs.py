@@ -205,7 +205,7 @@ class TrainJob:
 
     def reuse_problem(self) -> str | None:
         """Why the run already at `train_dir` must not be reused or resumed, with the fix (None when it may,
-        or when there is none): other settings than the config (and `steps`) ask for, or another recording of
+        or when there is none): other settings than the config (and `steps`, `seed`) ask for, or another recording of
         the data."""
         train_dir = Path(self.train_dir)
         differences = changed_settings(train_dir, self.config_path, self.steps, self.seed)
@@ -294,8 +294,8 @@ def run_training_jobs(jobs: Sequence[TrainJob], force: bool = False, parallel: i
     """Run every unfinished job with the stock lerobot-train, up to `parallel` at once (default: as many
     as there are jobs and cores), each with an equal share of the cores.
 
-    Returns {job name: "ran" | "reused"} (the name is the model, with the seed when the job sets one). Raises when a run fails, after the others have finished, naming the
-    log that holds its output.
+    Returns {job name: "ran" | "reused"} (the name is the model, with the seed when the job sets one). Raises
+    when a run fails, after the others have finished, naming the log that holds its output.
     """
     pending = [(job, cmd) for job in jobs if (cmd := job.command(force)) is not None]
     status = {job.name: "reused" for job in jobs}
