@@ -14,9 +14,9 @@ from torch import Tensor, nn
 
 from lerobot_tairnn.fused_conv import run_conv_leaky_relu_layers
 
-# The reference SARNN uses LeakyReLU(0.3) after every layer. In place: nothing else reads a convolution's
-# output and its backward needs only the result (slope > 0); measured 1.10x (fp32) and 1.04x (bf16) faster
-# training on the reference shapes, 1.00-1.03x on the quick ones.
+# The reference SARNN uses LeakyReLU(0.3) after every layer. Training on the CPU fuses it into the
+# convolution (fused_conv.py); elsewhere it runs in place: nothing else reads a convolution's output and its
+# backward needs only the result (slope > 0).
 NEGATIVE_SLOPE = 0.3
 
 

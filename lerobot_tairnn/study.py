@@ -167,9 +167,8 @@ def cell_text(runs: list[dict]) -> list[str]:
             trial_stats.format_mean_sd(o["min_distance_mm"], 2),
         ]
     stats = next(iter(trial_stats.over_training_seeds(runs)["models"].values()))
-    rate = stats["success_rate"]
     return [
-        f"{100 * rate['mean']:.1f} ± {100 * rate['sd']:.1f} %",
+        trial_stats.format_rate_mean_sd(stats["success_rate"]),
         trial_stats.format_mean_sd(stats["min_distance_mm"], 2),
     ]
 
@@ -179,8 +178,7 @@ def difference_text(runs: list[dict]) -> str:
     diff = trial_stats.over_training_seeds(runs)["difference"]
     if not diff:
         return "—"
-    spread = f" ± {diff['se']:.2f}" if math.isfinite(diff["se"]) else ""
-    return f"{diff['mean']:+.2f}{spread} mm ({len(diff['seeds'])})"
+    return f"{trial_stats.format_difference(diff)} mm ({len(diff['seeds'])})"
 
 
 def pooled_area_success(runs: list[dict]) -> str:
@@ -199,6 +197,54 @@ def pooled_area_success(runs: list[dict]) -> str:
 def table_head(*columns: str) -> list[str]:
     """The header and separator lines of a markdown table."""
     return ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+
+
+def seed_sections(rows: list[dict], by_key: dict, levels: list[str], demos_list: list[int]) -> list[str]:
+    """The report's sections for several training seeds: each run, the paired difference, the pooled
+    per-area success."""
+    lines = [
+        "## Per training seed (min distance, mean ± SD over the trials; success)",
+        "",
+        *table_head("Model", "Demos", "Training seed", *levels),
+    ]
+    for model in demo.MODELS:
+        for n in demos_list:
+            for seed in sorted({r["seed"] for r in rows if r["model"] == model and r["demos"] == n}):
+                cells = []
+                for lv in levels:
+                    run = [r for r in by_key.get((model, n, lv), []) if r["seed"] == seed]
+                    o = run[0]["table"]["overall"] if run else None
+                    cells.append(
+                        f"{trial_stats.format_mean_sd(o['min_distance_mm'], 2)} mm, "
+                        f"{trial_stats.format_rate(o['success_rate'])}"
+                        if o
+                        else "—"
+                    )
+                lines.append(f"| {model.upper()} | {n} | {seed} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "TAIRNN − SARNN in min distance, mean ± SE of the per-seed differences (seeds paired):",
+        "",
+        *table_head("Demos", *levels),
+    ]
+    for n in demos_list:
+        cells = [
+            difference_text(by_key.get(("sarnn", n, lv), []) + by_key.get(("tairnn", n, lv), []))
+            for lv in levels
+        ]
+        lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Success per area, all trials of all seeds pooled (I / II / III / IV / V):",
+        "",
+        *table_head("Model", "Demos", *levels),
+    ]
+    for model in demo.MODELS:
+        for n in demos_list:
+            cells = [pooled_area_success(by_key.get((model, n, lv), [])) for lv in levels]
+            lines.append(f"| {model.upper()} | {n} | " + " | ".join(cells) + " |")
+    lines.append("")
+    return lines
 
 
 def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTimer, settings: dict) -> Path:
@@ -256,48 +302,7 @@ def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTime
             lines.append(f"| {model.upper()} | {n} | " + " | ".join(cells) + " |")
     lines += ["", *[f"![data efficiency]({p.relative_to(output_dir)})" for p in figure_paths], ""]
     if several_seeds:
-        lines += [
-            "## Per training seed (min distance, mean ± SD over the trials; success)",
-            "",
-            *table_head("Model", "Demos", "Training seed", *levels),
-        ]
-        for model in demo.MODELS:
-            for n in demos_list:
-                for seed in sorted({r["seed"] for r in rows if r["model"] == model and r["demos"] == n}):
-                    cells = []
-                    for lv in levels:
-                        run = [r for r in by_key.get((model, n, lv), []) if r["seed"] == seed]
-                        o = run[0]["table"]["overall"] if run else None
-                        cells.append(
-                            f"{trial_stats.format_mean_sd(o['min_distance_mm'], 2)} mm, "
-                            f"{trial_stats.format_rate(o['success_rate'])}"
-                            if o
-                            else "—"
-                        )
-                    lines.append(f"| {model.upper()} | {n} | {seed} | " + " | ".join(cells) + " |")
-        lines += [
-            "",
-            "TAIRNN − SARNN in min distance, mean ± SE of the per-seed differences (seeds paired):",
-            "",
-            *table_head("Demos", *levels),
-        ]
-        for n in demos_list:
-            cells = [
-                difference_text(by_key.get(("sarnn", n, lv), []) + by_key.get(("tairnn", n, lv), []))
-                for lv in levels
-            ]
-            lines.append(f"| {n} | " + " | ".join(cells) + " |")
-        lines += [
-            "",
-            "Success per area, all trials of all seeds pooled (I / II / III / IV / V):",
-            "",
-            *table_head("Model", "Demos", *levels),
-        ]
-        for model in demo.MODELS:
-            for n in demos_list:
-                cells = [pooled_area_success(by_key.get((model, n, lv), [])) for lv in levels]
-                lines.append(f"| {model.upper()} | {n} | " + " | ".join(cells) + " |")
-        lines.append("")
+        lines += seed_sections(rows, by_key, levels, demos_list)
     seed_column = ["Training seed"] if several_seeds else []
     lines += [
         f"## Target: TAIRNN ≥ {100 * SUCCESS_TARGET:.0f} % success in every area",

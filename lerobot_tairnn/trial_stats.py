@@ -248,6 +248,17 @@ def format_mean_sd(stat: Mapping[str, float], digits: int) -> str:
     return f"{stat['mean']:.{digits}f} ± {stat['sd']:.{digits}f}"
 
 
+def format_rate_mean_sd(stat: Mapping[str, float]) -> str:
+    """`"41.6 ± 11.4 %"`: a success rate's mean ± SD over runs, in percent."""
+    return f"{100 * stat['mean']:.1f} ± {100 * stat['sd']:.1f} %"
+
+
+def format_difference(difference: Mapping[str, Any]) -> str:
+    """`"+2.17 ± 2.55"`: `over_training_seeds`' paired difference, mean ± SE (no SE from a single seed)."""
+    spread = f" ± {difference['se']:.2f}" if np.isfinite(difference["se"]) else ""
+    return f"{difference['mean']:+.2f}{spread}"
+
+
 def format_rate(rate: float | None) -> str:
     """`"80 %"`; an em dash for a missing value."""
     if rate is None or not np.isfinite(rate):

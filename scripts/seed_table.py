@@ -13,11 +13,15 @@ was trained on (mean over the seeds, each run a dot), for evaluations of several
 
 import argparse
 import json
-import math
 from pathlib import Path
 
 from lerobot_tairnn.demo import dataset_episodes
-from lerobot_tairnn.trial_stats import format_mean_sd, over_training_seeds
+from lerobot_tairnn.trial_stats import (
+    format_difference,
+    format_mean_sd,
+    format_rate_mean_sd,
+    over_training_seeds,
+)
 
 
 def training_run(checkpoint: str | None, eval_dir: Path) -> tuple[int | None, int | None]:
@@ -78,17 +82,16 @@ def markdown(runs: list[dict], pooled: dict) -> str:
         lines.append(
             f"| **{model}, mean ± SD over {stats['runs']} run{'s' if stats['runs'] != 1 else ''}** | "
             f"| **{format_mean_sd(stats['min_distance_mm'], 2)}** "
-            f"| {100 * stats['success_rate']['mean']:.1f} ± {100 * stats['success_rate']['sd']:.1f} % "
+            f"| {format_rate_mean_sd(stats['success_rate'])} "
             f"| {format_mean_sd(stats['steps_to_min'], 1)} |"
         )
     text = "\n".join(lines)
     diff = pooled["difference"]
     if diff:
         first, second = diff["models"]
-        spread = f" ± {diff['se']:.2f}" if math.isfinite(diff["se"]) else ""
         text += (
             f"\n\n{second} - {first}, min. distance over training seeds {diff['seeds']}: "
-            f"{diff['mean']:+.2f}{spread} mm (mean ± SE of the per-seed differences)"
+            f"{format_difference(diff)} mm (mean ± SE of the per-seed differences)"
         )
     return text
 
