@@ -13,7 +13,8 @@ Layout of the file (JSON):
      "env": {"task": ..., "distractors": ..., "fps": ..., "observation_height": ..., ...,
              "scene_sha256": ..., "constants_sha256": ..., "code_sha256": ...},  # gym_forceps.hashes;
                                                        # absent in datasets from before each
-     "recording": {"seed": ..., "episodes": [{"episode_index": 0, "seed": ..., "skipped_seeds": []}]}}
+     "recording": {"seed": ..., "recorder_sha256": ...,  # lerobot_tairnn.record.recorder_sha256
+                   "episodes": [{"episode_index": 0, "seed": ..., "skipped_seeds": []}]}}
 """
 
 import json

@@ -197,21 +197,59 @@ def env_settings(cfg: RecordConfig) -> dict:
     }
 
 
+# What of this module decides a recording's content (which seeds and areas, the env, the frames kept); the
+# rest (resume, repair, progress, errors) does not, and editing it should not force re-recordings.
+RECORDER_DATA_FUNCTIONS = (
+    "build_features",
+    "episode_seed",
+    "episode_area",
+    "make_env",
+    "run_expert_episode",
+    "_successful_episode",
+)
+RECORDER_PART = f"the recorder (lerobot_tairnn/record.py: {', '.join(RECORDER_DATA_FUNCTIONS)})"
+
+
+def recorder_sha256() -> str:
+    """SHA-256 of the syntax trees of RECORDER_DATA_FUNCTIONS (without docstrings, comments and layout), as
+    `gym_forceps.hashes` takes the simulation's."""
+    import ast
+    import hashlib
+    import inspect
+    import textwrap
+
+    from gym_forceps.hashes import without_docstrings
+
+    digest = hashlib.sha256()
+    for name in RECORDER_DATA_FUNCTIONS:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(globals()[name])))
+        digest.update(f"{name}\0{ast.dump(without_docstrings(tree))}\0".encode())
+    return digest.hexdigest()
+
+
 def simulation_mismatch(root: Path) -> str | None:
-    """Why the dataset at `root` does not come from the installed simulation (its scene, constants or code),
-    or None when it does.
+    """Why the dataset at `root` does not come from the installed simulation (its scene, constants or code)
+    and recorder, or None when it does.
 
     A dataset recorded before a hash was stored cannot be checked against it: that is logged, not refused.
     """
     from gym_forceps.hashes import HASHED_PARTS, compare_hashes
 
-    differing, absent = compare_hashes((read_camera_info(root) or {}).get("env", {}))
-    if absent:
+    camera_info = read_camera_info(root) or {}
+    differing, absent = compare_hashes(camera_info.get("env", {}))
+    absent_parts = [HASHED_PARTS[key] for key in absent]
+    stored = camera_info.get("recording", {}).get("recorder_sha256")
+    installed = recorder_sha256()
+    if stored is None:
+        absent_parts.append(RECORDER_PART)
+    elif stored != installed:
+        differing.append(f"{RECORDER_PART} (recorder_sha256 {stored[:12]}..., installed {installed[:12]}...)")
+    if absent_parts:
         logger.warning(
             "%s does not record which version of %s it was recorded with (it predates those hashes); if "
             "they changed since, record it again.",
             root,
-            " or ".join(HASHED_PARTS[key] for key in absent),
+            " or ".join(absent_parts),
         )
     if differing:
         return (
@@ -567,7 +605,12 @@ def record(cfg: RecordConfig) -> Path:
         camera_info = {
             "camera": env.unwrapped.camera_pose(),
             "env": {**env_settings(cfg), **simulation_hashes()},
-            "recording": {"seed": cfg.seed, "robot_type": ROBOT_TYPE, "episodes": []},
+            "recording": {
+                "seed": cfg.seed,
+                "robot_type": ROBOT_TYPE,
+                "recorder_sha256": recorder_sha256(),
+                "episodes": [],
+            },
         }
         ds = LeRobotDataset.create(
             cfg.dataset.repo_id,

@@ -9,6 +9,7 @@ from gym_forceps.hashes import code_sha256, constants_sha256, scene_sha256
 
 from lerobot_tairnn.camera_info import write_camera_info
 from lerobot_tairnn.demo import main, record_dataset
+from lerobot_tairnn.record import recorder_sha256
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
@@ -62,7 +63,9 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
     assert all(rerun[name]["status"] == "reused" for name in rerun if name in stages and name != "report")
 
 
-@pytest.mark.parametrize("recorded_scene", ["installed", "other", "other constants", "other code", "unknown"])
+@pytest.mark.parametrize(
+    "recorded_scene", ["installed", "other", "other constants", "other code", "other recorder", "unknown"]
+)
 def test_a_finished_dataset_is_reused_only_when_recorded_on_the_installed_scene(tmp_path, recorded_scene):
     root = tmp_path / "data"
     (root / "meta").mkdir(parents=True)
@@ -79,7 +82,11 @@ def test_a_finished_dataset_is_reused_only_when_recorded_on_the_installed_scene(
         "other code": {**installed, "code_sha256": "0" * 64},
         "unknown": {},
     }
-    write_camera_info(root, {"env": env[recorded_scene]})
+    recorder = "0" * 64 if recorded_scene == "other recorder" else recorder_sha256()
+    write_camera_info(
+        root,
+        {"env": env.get(recorded_scene, installed), "recording": {"recorder_sha256": recorder}},
+    )
     if recorded_scene == "other":
         with pytest.raises(RuntimeError, match="another version of the forceps scene.*--force"):
             record_dataset(root, 2)
@@ -88,6 +95,9 @@ def test_a_finished_dataset_is_reused_only_when_recorded_on_the_installed_scene(
             record_dataset(root, 2)
     elif recorded_scene == "other code":
         with pytest.raises(RuntimeError, match="the simulation and expert code.*--force"):
+            record_dataset(root, 2)
+    elif recorded_scene == "other recorder":
+        with pytest.raises(RuntimeError, match=r"the recorder \(lerobot_tairnn/record.py.*--force"):
             record_dataset(root, 2)
     else:  # a dataset from before scene hashes cannot be checked: reused, with a warning
         assert record_dataset(root, 2) == "reused"

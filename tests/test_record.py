@@ -24,6 +24,7 @@ from lerobot_tairnn.record import (  # noqa: E402
     POSE_NAMES,
     TASK_DESCRIPTION,
     main,
+    recorder_sha256,
     repair_dataset,
 )
 
@@ -149,6 +150,7 @@ def test_camera_info(recorded):
     assert info["env"]["scene_sha256"] == scene_sha256()
     assert info["env"]["constants_sha256"] == constants_sha256()
     assert info["env"]["code_sha256"] == code_sha256()
+    assert info["recording"]["recorder_sha256"] == recorder_sha256()
     assert all(e["initial_area"] in ("I", "II", "III", "IV", "V") for e in info["recording"]["episodes"])
     assert camera_pose_from_dataset(root.parent) is None  # not a dataset: no pose
 
@@ -195,6 +197,7 @@ def test_cycle_of_initial_areas_continues_on_resume(tmp_path):
         ("scene_sha256", "another version of the forceps scene"),
         ("constants_sha256", "another version of the simulation constants"),
         ("code_sha256", "another version of the simulation and expert code"),
+        ("recorder_sha256", "another version of the recorder"),
     ],
 )
 def test_resume_refuses_a_dataset_recorded_on_another_scene_and_changes_nothing(
@@ -204,7 +207,7 @@ def test_resume_refuses_a_dataset_recorded_on_another_scene_and_changes_nothing(
     shutil.copytree(recorded[0], root)
     info_path = root / "meta" / "camera_info.json"
     info = json.loads(info_path.read_text())
-    info["env"][key] = "0" * 64
+    info["recording" if key == "recorder_sha256" else "env"][key] = "0" * 64
     info_path.write_text(json.dumps(info))
     before = file_snapshot(root)
     with pytest.raises(SystemExit, match=message):
@@ -219,11 +222,39 @@ def test_dataset_from_before_initial_areas_resumes_as_random(recorded, tmp_path)
     info = json.loads(info_path.read_text())
     for key in ("initial_areas", "scene_sha256", "constants_sha256", "code_sha256"):
         del info["env"][key]
+    del info["recording"]["recorder_sha256"]
     info_path.write_text(json.dumps(info))
     with pytest.raises(SystemExit, match="initial_areas"):
         main(cli_args(root, 3, "--resume=true", "--env.initial_areas=cycle"))
     main(cli_args(root, 3, "--resume=true"))
     assert LeRobotDataset(REPO_ID, root=root).num_episodes == 3
+
+
+def test_the_recorder_hash_follows_what_shapes_the_data(monkeypatch):
+    from lerobot_tairnn import record
+
+    installed = recorder_sha256()
+    assert len(installed) == 64
+    monkeypatch.setattr(record, "describe_dataset", lambda repo_id, root: "")  # not data: hash unchanged
+    assert recorder_sha256() == installed
+
+    def episode_seed(base_seed: int, episode_index: int, attempt: int) -> int:
+        """Reworded: docstrings and comments do not count."""
+        # a comment
+        seeds = np.random.SeedSequence([base_seed, episode_index, attempt])
+        return int(seeds.generate_state(1)[0] & 0x7FFFFFFF)
+
+    reworded = episode_seed
+    monkeypatch.setattr(record, "episode_seed", reworded)
+    restated = recorder_sha256()  # the body is written differently: another syntax tree
+
+    def episode_seed(base_seed: int, episode_index: int, attempt: int) -> int:  # noqa: F811
+        seeds = np.random.SeedSequence([base_seed, episode_index, attempt])
+        return int(seeds.generate_state(1)[0] & 0x7FFFFFFF)
+
+    monkeypatch.setattr(record, "episode_seed", episode_seed)
+    assert recorder_sha256() == restated  # same tree as `reworded` without its docstring and comment
+    assert restated != installed
 
 
 def test_bad_initial_areas_is_refused(tmp_path):
