@@ -246,8 +246,9 @@ class StateQueriedCrossAttention(nn.Module):
 
     K = LayerNorm(TokenEncoder(I_t) + positional encoding) over the N = Hp*Wp tokens (the LayerNorm is
     optional: `key_layer_norm`), Q = k independent linear maps of the end-effector position in the camera
-    frame, A = softmax(Q K^T / sqrt(C)) used directly as k spatial maps; their centroids are the k attention
-    points.
+    frame, A = softmax(Q K^T / sqrt(C)) used directly as k spatial maps. The k attention points are the
+    maps' centroids, or, with a `point_temperature`, what the Spatial Soft-Argmax layer SARNN uses (softmax
+    of the map over a temperature, then the centroid) makes of them.
     """
 
     def __init__(
@@ -263,6 +264,7 @@ class StateQueriedCrossAttention(nn.Module):
         query_position_init_logit_std: float | None,
         key_layer_norm: bool,
         key_norm_axes: str,
+        point_temperature: float | None = None,
     ):
         super().__init__()
         self.token_encoder = token_encoder
@@ -300,6 +302,9 @@ class StateQueriedCrossAttention(nn.Module):
         self.query_bias = nn.Parameter(torch.randn(num_points, token_dim) * query_init_logit_std)
         self.map_shape = tuple(map_shape)
         self.scale = 1.0 / math.sqrt(token_dim)
+        # A map with several peaks, or mass spread over the whole image, has its centroid between them, pulled
+        # towards the image centre; the soft-argmax's softmax moves the point to the map's strongest peak.
+        self.soft_argmax = None if point_temperature is None else SpatialSoftArgmax(point_temperature)
 
     def keys(self, image: Tensor) -> Tensor:
         tokens = self.token_encoder(image).flatten(2).transpose(1, 2)  # (B, N, C)
@@ -327,7 +332,9 @@ class StateQueriedCrossAttention(nn.Module):
     def attention_maps(self, keys: Tensor, position_base: Tensor) -> tuple[Tensor, Tensor]:
         scores = self.queries(position_base) @ keys.transpose(1, 2) * self.scale
         maps = torch.softmax(scores, dim=-1).unflatten(-1, self.map_shape)
-        return expected_coordinates(maps), maps
+        if self.soft_argmax is None:
+            return expected_coordinates(maps), maps
+        return self.soft_argmax(maps)[0], maps
 
 
 class SpatialSoftmaxAttention(nn.Module):

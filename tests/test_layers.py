@@ -100,7 +100,9 @@ def test_reference_geometry_is_58x58():
     assert encoder_output_size(64, (1, 1, 1)) == 58
 
 
-def _cross_attention(position_std, key_layer_norm=True, key_norm_axes="token", query_std=10.0):
+def _cross_attention(
+    position_std, key_layer_norm=True, key_norm_axes="token", query_std=10.0, point_temperature=None
+):
     torch.manual_seed(0)
     return StateQueriedCrossAttention(
         ConvEncoder((8,), 16, (2, 1)),
@@ -114,6 +116,7 @@ def _cross_attention(position_std, key_layer_norm=True, key_norm_axes="token", q
         query_position_init_logit_std=position_std,
         key_layer_norm=key_layer_norm,
         key_norm_axes=key_norm_axes,
+        point_temperature=point_temperature,
     )
 
 
@@ -191,3 +194,23 @@ def test_image_layer_norm_keeps_which_tokens_respond_more():
     assert per_image.keys(image).norm(dim=-1).std().item() > 0.1
     xavier_init(per_image.token_encoder)  # zero conv biases: tokens scale with the image
     assert torch.allclose(per_image.keys(2 * image), per_image.keys(image), atol=1e-3)
+
+
+def test_point_temperature_puts_the_point_on_the_maps_strongest_peak():
+    # A map with a strong peak in one corner and a weaker one in the opposite corner: its centroid lies
+    # between them, the soft-argmax of the map (SARNN's layer, temperature 0.01) at the strong one.
+    centroid, sharpened = _cross_attention(None), _cross_attention(None, point_temperature=0.01)
+    side = centroid.map_shape[0]
+    with torch.no_grad():
+        for attention in (centroid, sharpened):
+            attention.query_weight.zero_()
+            attention.query_bias.zero_()
+            attention.query_bias[:, 0] = 1.0
+    tokens = torch.full((1, side * side, 16), 0.0)
+    tokens[0, 0, 0], tokens[0, -1, 0] = 30.0, 28.0  # logits 7.5 and 7.0 after the 1 / sqrt(16) scale
+    position = torch.tensor([[0.0, 0.0, 0.5]])
+    points_c, maps_c = centroid.attention_maps(tokens, position)
+    points_s, maps_s = sharpened.attention_maps(tokens, position)
+    assert torch.equal(maps_c, maps_s)  # the maps (what Fig. 8 draws) are the same
+    assert ((points_c[0] - 0.5).abs() < 0.2).all()  # between the corners (0, 0) and (1, 1)
+    assert torch.allclose(points_s[0], torch.zeros(4, 2), atol=0.02)  # at the strong one

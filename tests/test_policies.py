@@ -64,9 +64,11 @@ def step_batch(batch_size=2, seed=0):
     }
 
 
-@pytest.mark.parametrize("name", MODELS)
-def test_every_parameter_gets_a_gradient(name):
-    policy = make(name, sequence_length=8, attention_loss_warmup_steps=0)
+@pytest.mark.parametrize(
+    "name, overrides", [("sarnn", {}), ("tairnn", {}), ("tairnn", {"point_temperature": 0.01})]
+)
+def test_every_parameter_gets_a_gradient(name, overrides):
+    policy = make(name, sequence_length=8, attention_loss_warmup_steps=0, **overrides)
     policy.train()
     loss, info = policy.forward(training_batch(policy))
     loss.backward()

@@ -44,6 +44,12 @@ class TAIRNNConfig(PredictiveRNNConfig):
             magnitude). "image": all N x C values of an image together (Ba et al.'s layer; GroupNorm with one
             group and a per-feature gain and bias), which keeps which tokens respond more strongly. Unused
             when key_layer_norm is false.
+        point_temperature: how the attention points come from the maps A. The paper passes A "into the
+            Spatial Soft-Argmax layer" as in the conventional approach, and that layer (SARNN's, here
+            `spatial_softmax_temperature`) takes a softmax of its input over a temperature before the
+            centroid: a value (SARNN's is 0.01) does that, which puts each point on its map's strongest
+            peak. None takes the centroid of A itself, which lies between the peaks of a map that has
+            several and is pulled towards the image centre by mass spread over the image.
     """
 
     token_dim: int = 32
@@ -53,6 +59,7 @@ class TAIRNNConfig(PredictiveRNNConfig):
     query_position_init_logit_std: float | None = None
     key_layer_norm: bool = False
     key_norm_axes: str = "token"
+    point_temperature: float | None = None
 
     def __post_init__(self):
         super().__post_init__()
@@ -64,6 +71,11 @@ class TAIRNNConfig(PredictiveRNNConfig):
             )
         if self.position_scale_m <= 0:
             raise ValueError(f"position_scale_m must be positive, got {self.position_scale_m}")
+        if self.point_temperature is not None and self.point_temperature <= 0:
+            raise ValueError(
+                f"--policy.point_temperature must be positive (or None for the maps' centroids), got "
+                f"{self.point_temperature}"
+            )
 
 
 def validate_camera_pose(camera_pose) -> list[float]:

@@ -54,4 +54,5 @@ class TAIRNNPolicy(PredictiveRNNPolicy):
             config.query_position_init_logit_std,
             config.key_layer_norm,
             config.key_norm_axes,
+            config.point_temperature,
         )
