@@ -95,23 +95,45 @@ def resolved_train_config(config_path: Path) -> dict:
     return draccus.encode(draccus.parse(TrainPipelineConfig, config_path=str(config_path), args=[]))
 
 
-def config_differences(wanted: dict, saved: dict, prefix: str = "") -> list[str]:
+def config_differences(
+    wanted: dict, saved: dict, prefix: str = "", defaults: dict | None = None
+) -> list[str]:
     """`key: saved -> wanted` for every setting the run's saved train_config.json holds with another value.
 
-    Settings left unset in `wanted` (filled in at training time, such as the features) and settings the run
-    does not know (it was trained by an older version) are not compared.
+    Settings left unset in `wanted` (filled in at training time, such as the features) are not compared. A
+    setting the run does not know (it was trained by an older version) is compared with its default in
+    `defaults`, what the older version did: only a value other than that default counts as a change.
     """
     differences = []
     for key, value in wanted.items():
         name = f"{prefix}{key}"
-        if (not prefix and key in JOB_KEYS) or value is None or key not in saved:
+        if (not prefix and key in JOB_KEYS) or value is None and key in saved:
+            continue
+        default = (defaults or {}).get(key)
+        if key not in saved:
+            if defaults is not None and key in defaults and value != default:
+                differences.append(
+                    f"{name}: (unknown to the run, so {json.dumps(default)}) -> {json.dumps(value)}"
+                )
             continue
         old = saved[key]
         if isinstance(value, dict) and isinstance(old, dict):
-            differences += config_differences(value, old, f"{name}.")
+            nested = default if isinstance(default, dict) else None
+            differences += config_differences(value, old, f"{name}.", nested)
         elif old != value:
             differences.append(f"{name}: {json.dumps(old)} -> {json.dumps(value)}")
     return differences
+
+
+def policy_defaults(policy_type: str) -> dict:
+    """The default settings of a policy type, as plain JSON values."""
+    import draccus
+    from lerobot.configs import PreTrainedConfig
+
+    import lerobot_tairnn  # noqa: F401  (registers the policy types)
+
+    # device set: left None, the config probes for an accelerator and warns that none is there.
+    return draccus.encode(PreTrainedConfig.get_choice_class(policy_type)(device="cpu"))
 
 
 # A dataset's meta files change whenever its episodes do: info.json holds the counts, stats.json the feature
@@ -169,7 +191,12 @@ def changed_settings(
         wanted["steps"] = steps
     if seed is not None:
         wanted["seed"] = seed
-    return config_differences(wanted, saved)
+    differences = config_differences({k: v for k, v in wanted.items() if k != "policy"}, saved)
+    policy_type = wanted.get("policy", {}).get("type")
+    defaults = policy_defaults(policy_type) if policy_type else None
+    return differences + config_differences(
+        wanted.get("policy", {}), saved.get("policy", {}), "policy.", defaults
+    )
 
 
 @dataclass

@@ -82,6 +82,27 @@ def test_a_finished_run_is_reused_only_while_its_config_is_unchanged(tmp_path):
     assert (job.train_dir / "checkpoints" / "last" / "pretrained_model" / "config.json").is_file()
 
 
+def test_a_setting_newer_than_the_run_counts_as_changed_only_when_set_off_its_default(tmp_path):
+    # A run from before a setting existed did what the setting's default does.
+    config = json.loads((CONFIGS / "train_tairnn_quick.json").read_text())
+    config_path = tmp_path / "train_tairnn.json"
+    config_path.write_text(json.dumps(config))
+    saved = resolved_train_config(config_path)
+    del saved["policy"]["point_temperature"], saved["policy"]["augmentation"]["hue"]
+    job = TrainJob("tairnn", tmp_path / "data", tmp_path / "train" / "tairnn", config_path, "local/x")
+    fake_finished_run(job.train_dir, saved)
+    assert run_training_jobs([job]) == {"tairnn": "reused"}
+
+    config["policy"].update(point_temperature=0.01, augmentation={"hue": 0.05})
+    config_path.write_text(json.dumps(config))
+    with pytest.raises(
+        ValueError,
+        match=r"augmentation.hue: \(unknown to the run, so 0.0\) -> 0.05; "
+        r"policy.point_temperature: \(unknown to the run, so null\) -> 0.01\)",
+    ):
+        run_training_jobs([job])
+
+
 def fake_dataset(root: Path, frames: int) -> None:
     (root / "meta").mkdir(parents=True, exist_ok=True)
     (root / "meta" / "info.json").write_text(json.dumps({"total_episodes": 1, "total_frames": frames}))
