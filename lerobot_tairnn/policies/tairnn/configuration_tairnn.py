@@ -49,7 +49,9 @@ class TAIRNNConfig(PredictiveRNNConfig):
             `spatial_softmax_temperature`) takes a softmax of its input over a temperature before the
             centroid: a value (SARNN's is 0.01) does that, which puts each point on its map's strongest
             peak. None takes the centroid of A itself, which lies between the peaks of a map that has
-            several and is pulled towards the image centre by mass spread over the image.
+            several and is pulled towards the image centre by mass spread over the image. None is the
+            default: at 0.01 three training seeds of five gave TAIRNN's best runs on 15 demonstrations and
+            two locked their points on fixed spots (README, "Two more attempts at 15 demonstrations").
     """
 
     token_dim: int = 32
