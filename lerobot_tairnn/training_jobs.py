@@ -107,7 +107,7 @@ def config_differences(
     differences = []
     for key, value in wanted.items():
         name = f"{prefix}{key}"
-        if (not prefix and key in JOB_KEYS) or value is None and key in saved:
+        if (not prefix and key in JOB_KEYS) or value is None:
             continue
         default = (defaults or {}).get(key)
         if key not in saved:
