@@ -51,7 +51,8 @@ class TAIRNNConfig(PredictiveRNNConfig):
             peak. None takes the centroid of A itself, which lies between the peaks of a map that has
             several and is pulled towards the image centre by mass spread over the image. None is the
             default: at 0.01 three training seeds of five gave TAIRNN's best runs on 15 demonstrations and
-            two locked their points on fixed spots (README, "Two more attempts at 15 demonstrations").
+            two locked their points on fixed spots, one with detach_attention_targets (README, "Two more
+            attempts at 15 demonstrations").
     """
 
     token_dim: int = 32
