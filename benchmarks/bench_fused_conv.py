@@ -10,10 +10,9 @@ prints the frames/s of each round and the ratio of the sums. Synthetic batches a
 """
 
 import argparse
-import time
 
 import torch
-from bench_training import make_policy, train_step, training_batch
+from bench_training import best_step_seconds, make_policy, train_step, training_batch
 
 from lerobot_tairnn.cpu_memory import keep_freed_memory
 from lerobot_tairnn.fused_conv import fused_kernel_available, fusion
@@ -25,15 +24,6 @@ CASES = (  # (label, model, encoder strides, sequence length, batch, bf16 amp)
     ("quick preset", "sarnn", (2, 2, 1), 48, 8, True),
     ("quick preset", "tairnn", (2, 2, 1), 48, 8, True),
 )
-
-
-def steps_per_second(policy, optimizer, batch, amp: bool, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        train_step(policy, optimizer, batch, amp)
-        best = min(best, time.perf_counter() - start)
-    return 1.0 / best
 
 
 def main() -> None:
@@ -65,7 +55,7 @@ def main() -> None:
             for fused in (False, True):
                 policy, optimizer, fps = runs[fused]
                 with fusion(fused):
-                    fps.append(batch_size * steps * steps_per_second(policy, optimizer, batch, amp, 3))
+                    fps.append(batch_size * steps / best_step_seconds(policy, optimizer, batch, amp, 3))
         plain, fused = runs[False][2], runs[True][2]
         print(
             f"{label:<17} {model:<6} {'bf16 amp' if amp else 'fp32':>8}: frames/s plain "

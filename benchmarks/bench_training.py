@@ -88,6 +88,16 @@ def train_step(policy, optimizer, batch, amp: bool = False):
     optimizer.step()
 
 
+def best_step_seconds(policy, optimizer, batch, amp: bool, repeats: int) -> float:
+    """The fastest of `repeats` optimiser steps, in seconds."""
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        train_step(policy, optimizer, batch, amp)
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
 def training_speed(policy, batch_size: int, steps: int, repeats: int, amp: bool) -> tuple[float, float]:
     """(frames/s, achieved GFLOP/s) of optimiser steps on a synthetic batch, best of `repeats`; the FLOPs
     are counted once in fp32 (autocast changes the precision, not the work)."""
@@ -98,11 +108,7 @@ def training_speed(policy, batch_size: int, steps: int, repeats: int, amp: bool)
         train_step(policy, optimizer, batch)
     flops = counter.get_total_flops()
     train_step(policy, optimizer, batch, amp)  # warm-up: oneDNN picks its kernels for the new dtype
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        train_step(policy, optimizer, batch, amp)
-        best = min(best, time.perf_counter() - start)
+    best = best_step_seconds(policy, optimizer, batch, amp, repeats)
     return batch_size * steps / best, flops / best / 1e9
 
 

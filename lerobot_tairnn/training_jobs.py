@@ -111,7 +111,7 @@ def config_differences(
             continue
         default = (defaults or {}).get(key)
         if key not in saved:
-            if defaults is not None and key in defaults and value != default:
+            if defaults and key in defaults and value != default:
                 differences.append(
                     f"{name}: (unknown to the run, so {json.dumps(default)}) -> {json.dumps(value)}"
                 )
@@ -191,12 +191,9 @@ def changed_settings(
         wanted["steps"] = steps
     if seed is not None:
         wanted["seed"] = seed
-    differences = config_differences({k: v for k, v in wanted.items() if k != "policy"}, saved)
     policy_type = wanted.get("policy", {}).get("type")
-    defaults = policy_defaults(policy_type) if policy_type else None
-    return differences + config_differences(
-        wanted.get("policy", {}), saved.get("policy", {}), "policy.", defaults
-    )
+    defaults = {"policy": policy_defaults(policy_type)} if policy_type else None
+    return config_differences(wanted, saved, defaults=defaults)
 
 
 @dataclass
