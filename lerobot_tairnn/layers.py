@@ -248,7 +248,9 @@ class StateQueriedCrossAttention(nn.Module):
     optional: `key_layer_norm`), Q = k independent linear maps of the end-effector position in the camera
     frame, A = softmax(Q K^T / sqrt(C)) used directly as k spatial maps. The k attention points are the
     maps' centroids, or, with a `point_temperature`, what the Spatial Soft-Argmax layer SARNN uses (softmax
-    of the map over a temperature, then the centroid) makes of them.
+    of the map over a temperature, then the centroid) makes of them. While `sharp_point_weight` (set by the
+    policy during training) is below 1, training points are that blend of the soft-argmax points and the
+    centroids; evaluation always uses the soft-argmax points.
     """
 
     def __init__(
@@ -305,6 +307,9 @@ class StateQueriedCrossAttention(nn.Module):
         # A map with several peaks, or mass spread over the whole image, has its centroid between them, pulled
         # towards the image centre; the soft-argmax's softmax moves the point to the map's strongest peak.
         self.soft_argmax = None if point_temperature is None else SpatialSoftArgmax(point_temperature)
+        # A saturated soft-argmax passes almost no gradient to the tokens away from its peak, so a map that
+        # starts peaked on an arbitrary token can stay there; the centroid's share lets every token learn.
+        self.sharp_point_weight = 1.0
 
     def keys(self, image: Tensor) -> Tensor:
         tokens = self.token_encoder(image).flatten(2).transpose(1, 2)  # (B, N, C)
@@ -334,7 +339,11 @@ class StateQueriedCrossAttention(nn.Module):
         maps = torch.softmax(scores, dim=-1).unflatten(-1, self.map_shape)
         if self.soft_argmax is None:
             return expected_coordinates(maps), maps
-        return self.soft_argmax(maps)[0], maps
+        sharp = self.soft_argmax(maps)[0]
+        weight = self.sharp_point_weight if self.training else 1.0
+        if weight >= 1.0:
+            return sharp, maps
+        return weight * sharp + (1.0 - weight) * expected_coordinates(maps), maps
 
 
 class SpatialSoftmaxAttention(nn.Module):

@@ -214,3 +214,28 @@ def test_point_temperature_puts_the_point_on_the_maps_strongest_peak():
     assert torch.equal(maps_c, maps_s)  # the maps (what Fig. 8 draws) are the same
     assert ((points_c[0] - 0.5).abs() < 0.2).all()  # between the corners (0, 0) and (1, 1)
     assert torch.allclose(points_s[0], torch.zeros(4, 2), atol=0.02)  # at the strong one
+
+
+def test_point_temperature_warmup_blends_the_training_points_from_the_centroid_to_the_soft_argmax():
+    attention = _cross_attention(None, point_temperature=0.01)
+    side = attention.map_shape[0]
+    with torch.no_grad():
+        attention.query_weight.zero_()
+        attention.query_bias.zero_()
+        attention.query_bias[:, 0] = 1.0
+    tokens = torch.full((1, side * side, 16), 0.0)
+    tokens[0, 0, 0], tokens[0, -1, 0] = 30.0, 28.0  # the two-peak map of the test above
+    position = torch.tensor([[0.0, 0.0, 0.5]])
+    maps = attention.attention_maps(tokens, position)[1]
+    centroid, sharp = expected_coordinates(maps), attention.soft_argmax(maps)[0]
+    attention.train()
+    points = {}
+    for weight in (0.0, 0.25, 1.0):
+        attention.sharp_point_weight = weight
+        points[weight] = attention.attention_maps(tokens, position)[0]
+    assert torch.allclose(points[0.0], centroid)
+    assert torch.allclose(points[0.25], 0.25 * sharp + 0.75 * centroid)
+    assert torch.allclose(points[1.0], sharp)
+    attention.sharp_point_weight = 0.0
+    attention.eval()  # evaluation always takes the soft-argmax points
+    assert torch.allclose(attention.attention_maps(tokens, position)[0], sharp)

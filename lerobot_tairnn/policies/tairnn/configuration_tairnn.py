@@ -53,6 +53,11 @@ class TAIRNNConfig(PredictiveRNNConfig):
             default: at 0.01 three training seeds of five gave TAIRNN's best runs on 15 demonstrations and
             two locked their points on fixed spots, one with detach_attention_targets (README, "Two more
             attempts at 15 demonstrations").
+        point_temperature_warmup_steps: with a point_temperature, the training points move from the maps'
+            centroids to the Spatial Soft-Argmax's along an S-curve over these optimiser steps (0: the
+            soft-argmax from the first step). A soft-argmax that is saturated from the start passes
+            almost no gradient to the tokens away from each map's peak; the centroid's share does.
+            Evaluation always uses the soft-argmax points.
     """
 
     token_dim: int = 32
@@ -63,9 +68,15 @@ class TAIRNNConfig(PredictiveRNNConfig):
     key_layer_norm: bool = False
     key_norm_axes: str = "token"
     point_temperature: float | None = None
+    point_temperature_warmup_steps: int = 0
 
     def __post_init__(self):
         super().__post_init__()
+        if self.point_temperature_warmup_steps < 0:
+            raise ValueError(
+                "--policy.point_temperature_warmup_steps must be 0 or more, got "
+                f"{self.point_temperature_warmup_steps}"
+            )
         if self.camera_pose is not None:
             validate_camera_pose(self.camera_pose)
         if self.key_norm_axes not in KEY_NORM_AXES:

@@ -4,7 +4,7 @@ from torch import nn
 from lerobot_tairnn.camera_info import camera_pose_from_dataset
 from lerobot_tairnn.layers import CameraFrameTransform, ConvEncoder, StateQueriedCrossAttention, xavier_init
 from lerobot_tairnn.policies.tairnn.configuration_tairnn import TAIRNNConfig, validate_camera_pose
-from lerobot_tairnn.predictive_rnn import MinMaxScaler, PredictiveRNNPolicy
+from lerobot_tairnn.predictive_rnn import MinMaxScaler, PredictiveRNNPolicy, s_curve
 
 
 class TAIRNNPolicy(PredictiveRNNPolicy):
@@ -19,6 +19,12 @@ class TAIRNNPolicy(PredictiveRNNPolicy):
         "from the end-effector position in the camera frame selects k attention points; an LSTM predicts the "
         "next robot state, attention points and image."
     )
+
+    def forward(self, batch):
+        self.model.attention.sharp_point_weight = s_curve(
+            int(self.optimizer_steps), self.config.point_temperature_warmup_steps
+        )
+        return super().forward(batch)
 
     def make_attention(self, config: TAIRNNConfig, state_scaler: MinMaxScaler, dataset_meta) -> nn.Module:
         if config.camera_pose is None and dataset_meta is not None:
