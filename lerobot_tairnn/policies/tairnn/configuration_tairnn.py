@@ -51,13 +51,14 @@ class TAIRNNConfig(PredictiveRNNConfig):
             peak. None takes the centroid of A itself, which lies between the peaks of a map that has
             several and is pulled towards the image centre by mass spread over the image. None is the
             default: at 0.01 three training seeds of five gave TAIRNN's best runs on 15 demonstrations and
-            two locked their points on fixed spots, one with detach_attention_targets (README, "Two more
+            two locked their points on fixed spots, one with detach_attention_targets (README, "More
             attempts at 15 demonstrations").
         point_temperature_warmup_steps: with a point_temperature, the training points move from the maps'
             centroids to the Spatial Soft-Argmax's along an S-curve over these optimiser steps (0: the
             soft-argmax from the first step). A soft-argmax that is saturated from the start passes
             almost no gradient to the tokens away from each map's peak; the centroid's share does.
-            Evaluation always uses the soft-argmax points.
+            Evaluation always uses the soft-argmax points. 750 steps at 0.01 left one training seed of five
+            locked (against two without) and made the good seeds worse; the mean did not move beyond noise.
     """
 
     token_dim: int = 32
