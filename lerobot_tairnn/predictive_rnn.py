@@ -88,7 +88,8 @@ class PredictiveRNNConfig(PreTrainedConfig):
         use_amp (LeRobot's own field): train and evaluate in autocast. On a CPU that is bfloat16, which the
             convolutions take (the time goes there) while the soft-argmax, attention logits, LSTM and heads
             stay in fp32 (`layers.in_float32`). The quick preset sets it; on a CPU without bfloat16
-            instructions it warns and is best left off.
+            instructions (AVX512-BF16 or AMX) the config switches it off with a warning, as LeRobot does on
+            devices without AMP, so checkpoints loaded there evaluate in fp32 too.
     """
 
     n_obs_steps: int = 1
@@ -146,11 +147,15 @@ class PredictiveRNNConfig(PreTrainedConfig):
         self.encoder_channels = tuple(self.encoder_channels)
         self.encoder_strides = tuple(self.encoder_strides)
         if self.use_amp and self.device == "cpu" and not cpu_has_native_bf16():
+            # LeRobot's own config switches AMP off where it is unavailable; emulated bfloat16 is available but
+            # 3-5x slower than fp32 (benchmarks/bench_training.py), which would turn the quick preset's
+            # minutes into hours.
             logging.warning(
-                "--policy.use_amp=true on a CPU without bfloat16 instructions (AVX512-BF16 or AMX): the "
-                "convolutions then run in emulated bfloat16, likely slower than fp32. Pass "
-                "--policy.use_amp=false."
+                "--policy.use_amp=true on a CPU without bfloat16 instructions (AVX512-BF16 or AMX), where "
+                "bfloat16 is emulated and training 3-5x slower than in fp32: deactivating AMP, so this run "
+                "trains (or evaluates) in fp32. Pass --policy.use_amp=false to silence this."
             )
+            self.use_amp = False
 
     @property
     def observation_delta_indices(self) -> list[int]:

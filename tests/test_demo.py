@@ -9,6 +9,7 @@ from gym_forceps.hashes import code_sha256, constants_sha256, scene_sha256
 
 from lerobot_tairnn.camera_info import write_camera_info
 from lerobot_tairnn.demo import main, record_dataset
+from lerobot_tairnn.predictive_rnn import cpu_has_native_bf16
 from lerobot_tairnn.record import recorder_sha256
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
@@ -45,8 +46,9 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
         assert table["model"] == model
         assert set(table["areas"]) == {"I", "II", "III", "IV", "V"}
         assert table["overall"]["n"] == 5
-        # the quick presets train with use_amp; the evaluator follows the checkpoint, as lerobot-eval does
-        assert json.loads((out / model / "run_info.json").read_text())["use_amp"] is True
+        # the quick presets train with use_amp (switched off where bfloat16 is emulated); the evaluator
+        # follows the checkpoint, as lerobot-eval does
+        assert json.loads((out / model / "run_info.json").read_text())["use_amp"] is cpu_has_native_bf16()
     for figure in (
         "fig5_trajectories.png",
         "fig6_distance.png",

@@ -331,10 +331,13 @@ def test_model_card_names_the_policy_and_its_paper(name, monkeypatch):
 
 
 @pytest.mark.parametrize("native_bf16", [False, True])
-def test_use_amp_warns_only_on_a_cpu_without_bfloat16_instructions(native_bf16, monkeypatch, caplog):
+def test_use_amp_turns_itself_off_with_a_warning_on_a_cpu_without_bfloat16_instructions(
+    native_bf16, monkeypatch, caplog
+):
     for check in ("_is_avx512_bf16_supported", "_is_amx_tile_supported"):
         monkeypatch.setattr(torch.cpu, check, lambda: native_bf16, raising=False)
     inputs, outputs = features()
     with caplog.at_level("WARNING"):
-        SARNNConfig(input_features=inputs, output_features=outputs, device="cpu", use_amp=True)
-    assert ("Pass --policy.use_amp=false" in caplog.text) is not native_bf16
+        config = SARNNConfig(input_features=inputs, output_features=outputs, device="cpu", use_amp=True)
+    assert config.use_amp is native_bf16
+    assert ("deactivating AMP" in caplog.text) is not native_bf16
