@@ -270,6 +270,11 @@ def test_malformed_camera_pose_quaternion_is_rejected():
         make("tairnn", camera_pose=[0, 0, 0.5, 0, 0, 0, 0])
 
 
+def test_point_temperature_warmup_without_a_point_temperature_names_the_fix():
+    with pytest.raises(ValueError, match="needs --policy.point_temperature"):
+        make("tairnn", point_temperature_warmup_steps=100)
+
+
 def test_unknown_encoder_padding_mode_is_rejected():
     with pytest.raises(ValueError, match="encoder_padding_mode"):
         make("sarnn", encoder_padding_mode="circularish")

@@ -57,7 +57,7 @@ class TAIRNNConfig(PredictiveRNNConfig):
             centroids to the Spatial Soft-Argmax's along an S-curve over these optimiser steps (0: the
             soft-argmax from the first step). A soft-argmax that is saturated from the start passes
             almost no gradient to the tokens away from each map's peak; the centroid's share does.
-            Evaluation always uses the soft-argmax points. 750 steps at 0.01 left one training seed of five
+            Evaluation always uses the soft-argmax points; without a point_temperature it is an error. 750 steps at 0.01 left one training seed of five
             locked (against two without) and made the good seeds worse; the mean did not move beyond noise.
     """
 
@@ -90,6 +90,13 @@ class TAIRNNConfig(PredictiveRNNConfig):
             raise ValueError(
                 f"--policy.point_temperature must be positive (or None for the maps' centroids), got "
                 f"{self.point_temperature}"
+            )
+        if self.point_temperature_warmup_steps > 0 and self.point_temperature is None:
+            # Without a soft-argmax the points are the centroids throughout: the warm-up would change nothing.
+            raise ValueError(
+                "--policy.point_temperature_warmup_steps moves the training points from the maps' centroids to "
+                "the Spatial Soft-Argmax's, which needs --policy.point_temperature (e.g. 0.01); set it, or "
+                "drop the warm-up."
             )
 
 
