@@ -27,6 +27,7 @@ from torch.utils.flop_counter import FlopCounterMode, conv_flop_count, register_
 from lerobot_tairnn.fused_conv import fused_kernel_available
 from lerobot_tairnn.policies.sarnn import SARNNConfig, SARNNPolicy
 from lerobot_tairnn.policies.tairnn import TAIRNNConfig, TAIRNNPolicy
+from lerobot_tairnn.predictive_rnn import cpu_has_native_bf16
 
 CAMERA_POSE = [0.0, -0.13, 0.15, 0.358, -0.934, 0.0, 0.0]
 INPUTS = {
@@ -139,7 +140,13 @@ def main() -> None:
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     peak = matmul_peak_gflops()
     print(f"fp32 matmul peak: {peak:.1f} GFLOP/s (again before every row below: 'peak')")
-    print(f"bf16 matmul peak: {matmul_peak_gflops(dtype=torch.bfloat16):.1f} GFLOP/s\n")
+    print(f"bf16 matmul peak: {matmul_peak_gflops(dtype=torch.bfloat16):.1f} GFLOP/s")
+    if not cpu_has_native_bf16():
+        print(
+            "This CPU has no bfloat16 instructions: the 'bf16 amp' rows are emulated, and the policies' configs"
+        )
+        print("switch --policy.use_amp off here, so lerobot-train trains in fp32.")
+    print()
 
     presets = {
         "reference shapes (58x58, strides 1,1,1, batch 5 x 24 steps)": dict(

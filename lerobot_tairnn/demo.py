@@ -241,8 +241,10 @@ def load_json(path: Path) -> dict[str, Any]:
 
 
 def machine_description() -> str:
-    """OS, CPU and core count, Python, torch and LeRobot versions of this machine."""
+    """OS, CPU, core count and bfloat16 support, Python, torch and LeRobot versions of this machine."""
     import torch
+
+    from lerobot_tairnn.predictive_rnn import cpu_has_native_bf16
 
     try:
         from importlib.metadata import version
@@ -251,8 +253,10 @@ def machine_description() -> str:
     except Exception:  # noqa: BLE001
         lerobot_version = "?"
     cpu = platform.processor() or platform.machine()
+    # Without them the quick preset's use_amp is switched off: the runs train in fp32, about 3x slower.
+    bf16 = "with" if cpu_has_native_bf16() else "without"
     return (
-        f"{platform.platform()}; CPU {cpu}, {os.cpu_count()} logical cores; "
+        f"{platform.platform()}; CPU {cpu}, {os.cpu_count()} logical cores, {bf16} bfloat16 instructions; "
         f"Python {platform.python_version()}, "
         f"torch {torch.__version__}, lerobot {lerobot_version}"
     )

@@ -148,11 +148,11 @@ class PredictiveRNNConfig(PreTrainedConfig):
         self.encoder_strides = tuple(self.encoder_strides)
         if self.use_amp and self.device == "cpu" and not cpu_has_native_bf16():
             # LeRobot's own config switches AMP off where it is unavailable; emulated bfloat16 is available but
-            # 3-5x slower than fp32 (benchmarks/bench_training.py), which would turn the quick preset's
+            # 3.3-4.8x slower than fp32 (benchmarks/bench_training.py), which would turn the quick preset's
             # minutes into hours.
             logging.warning(
                 "--policy.use_amp=true on a CPU without bfloat16 instructions (AVX512-BF16 or AMX), where "
-                "bfloat16 is emulated and training 3-5x slower than in fp32: deactivating AMP, so this run "
+                "bfloat16 is emulated and trains 3-5x slower than fp32: deactivating AMP, so this run "
                 "trains (or evaluates) in fp32. Pass --policy.use_amp=false to silence this."
             )
             self.use_amp = False

@@ -57,8 +57,9 @@ class TAIRNNConfig(PredictiveRNNConfig):
             centroids to the Spatial Soft-Argmax's along an S-curve over these optimiser steps (0: the
             soft-argmax from the first step). A soft-argmax that is saturated from the start passes
             almost no gradient to the tokens away from each map's peak; the centroid's share does.
-            Evaluation always uses the soft-argmax points; without a point_temperature it is an error. 750 steps at 0.01 left one training seed of five
-            locked (against two without) and made the good seeds worse; the mean did not move beyond noise.
+            Evaluation always uses the soft-argmax points; without a point_temperature it is an error.
+            750 steps at 0.01 left one training seed of five locked (against two without) and made the good
+            seeds worse; the mean did not move beyond noise.
     """
 
     token_dim: int = 32
