@@ -253,7 +253,7 @@ def machine_description() -> str:
     except Exception:  # noqa: BLE001
         lerobot_version = "?"
     cpu = platform.processor() or platform.machine()
-    # Without them the quick preset's use_amp is switched off: the runs train in fp32, about 3x slower.
+    # Without them the quick preset's use_amp is switched off: the runs train in fp32, about 4x slower here.
     bf16 = "with" if cpu_has_native_bf16() else "without"
     return (
         f"{platform.platform()}; CPU {cpu}, {os.cpu_count()} logical cores, {bf16} bfloat16 instructions; "
