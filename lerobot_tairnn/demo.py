@@ -168,7 +168,7 @@ def evaluation_complete(
     now does by default)."""
     from gym_forceps.hashes import compare_hashes
 
-    from lerobot_tairnn.predictive_rnn import cpu_has_native_bf16
+    from lerobot_tairnn.predictive_rnn import amp_runs_natively
 
     table, info = Path(eval_dir) / "table1.json", Path(eval_dir) / "run_info.json"
     if not (table.is_file() and info.is_file()):
@@ -176,8 +176,8 @@ def evaluation_complete(
     run = json.loads(info.read_text())
     policy_config = Path(checkpoint) / "config.json"
     saved = json.loads(policy_config.read_text()) if policy_config.is_file() else {}
-    # Loading the config switches AMP off on a CPU that only emulates bfloat16 (PredictiveRNNConfig).
-    use_amp = bool(saved.get("use_amp")) and (saved.get("device") != "cpu" or cpu_has_native_bf16())
+    # What the evaluator runs: loading the config switches AMP off where it would be emulated.
+    use_amp = bool(saved.get("use_amp")) and amp_runs_natively(saved.get("device"))
     same = (
         run.get("checkpoint") == str(checkpoint)
         and run.get("distractors") == distractors

@@ -146,7 +146,7 @@ class PredictiveRNNConfig(PreTrainedConfig):
             )
         self.encoder_channels = tuple(self.encoder_channels)
         self.encoder_strides = tuple(self.encoder_strides)
-        if self.use_amp and self.device == "cpu" and not cpu_has_native_bf16():
+        if self.use_amp and not amp_runs_natively(self.device):
             # LeRobot's own config switches AMP off where it is unavailable; emulated bfloat16 is available but
             # 3.3-4.8x slower than fp32 (benchmarks/bench_training.py), which would turn the quick preset's
             # minutes into hours.
@@ -235,6 +235,12 @@ def cpu_has_native_bf16() -> bool:
     """Whether this CPU computes bfloat16 in hardware (AVX512-BF16 or AMX), where autocast pays off."""
     checks = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
     return any(getattr(torch.cpu, name, lambda: False)() for name in checks)
+
+
+def amp_runs_natively(device: str | None) -> bool:
+    """Whether autocast on `device` computes in hardware: everywhere but a CPU without bfloat16 instructions,
+    where PredictiveRNNConfig switches `use_amp` off."""
+    return device != "cpu" or cpu_has_native_bf16()
 
 
 def chunked(fn, chunk: int, *tensors: Tensor) -> Tensor:
