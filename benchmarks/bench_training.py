@@ -2,6 +2,7 @@
 
     python benchmarks/bench_training.py            # all figures, about 3 minutes on 2 cores
     python benchmarks/bench_training.py --quick    # fewer repeats
+    python benchmarks/bench_training.py --latency-only --threads=1   # select_action alone, on one core
 
 Prints, measured side by side in one run (the machines are shared and noisy: compare ratios):
 - the fp32 matmul peak (GFLOP/s) of a large square matmul, and the bfloat16 one; the fp32 peak is measured
@@ -134,9 +135,17 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--quick", action="store_true", help="fewer repeats")
+    parser.add_argument("--latency-only", action="store_true", help="only the select_action rows")
+    parser.add_argument("--threads", type=int, default=0, help="torch threads (default: PyTorch's choice)")
     args = parser.parse_args()
     repeats = 2 if args.quick else 4
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
     torch.manual_seed(0)
+    if args.latency_only:
+        print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+        print_action_latency(calls=100 if args.quick else 300)
+        return
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     peak = matmul_peak_gflops()
     print(f"fp32 matmul peak: {peak:.1f} GFLOP/s (again before every row below: 'peak')")
@@ -183,14 +192,19 @@ def main() -> None:
     for row, gflops in rows:
         print(f"{row} {gflops / peak:>7.0%}")
     print()
+    print_action_latency(calls=100 if args.quick else 300)
+
+
+def print_action_latency(calls: int) -> None:
     for strides in ((2, 2, 1), (1, 1, 1)):
         for name in ("sarnn", "tairnn"):
             policy = make_policy(name, encoder_strides=strides)
             for amp in (False, True):
-                median, p95 = action_latency_ms(policy, 100 if args.quick else 300, amp)
+                median, p95 = action_latency_ms(policy, calls, amp)
                 print(
                     f"select_action batch 1, {name:<6} strides {strides} {'bf16 amp' if amp else 'fp32':>8}: "
-                    f"median {median:.2f} ms, p95 {p95:.2f} ms"
+                    f"median {median:.2f} ms, p95 {p95:.2f} ms",
+                    flush=True,
                 )
 
 

@@ -38,6 +38,12 @@ def in_float32(fn):
     def wrapper(*args, **kwargs):
         tensors = [a for a in (*args, *kwargs.values()) if isinstance(a, Tensor)]
         device_type = tensors[0].device.type if tensors else "cpu"
+        # Outside autocast with fp32 inputs there is nothing to do; skipping the casts and the context saves
+        # a tenth of a millisecond per control step on a slow CPU (select_action calls this three times).
+        if not torch.is_autocast_enabled(device_type) and all(
+            t.dtype == torch.float32 or not t.is_floating_point() for t in tensors
+        ):
+            return fn(*args, **kwargs)
         args = [to_float(a) for a in args]
         kwargs = {k: to_float(v) for k, v in kwargs.items()}
         with torch.autocast(device_type=device_type, enabled=False):
@@ -127,10 +133,18 @@ def coordinate_grid(height: int, width: int, device=None, dtype=None) -> tuple[T
     return grid_x.reshape(-1), grid_y.reshape(-1)
 
 
+@functools.lru_cache(maxsize=32)
+def _shared_coordinate_grid(height: int, width: int, device, dtype) -> tuple[Tensor, Tensor]:
+    # Built once per map shape: five small operators a call are a tenth of an inference step. Made outside
+    # inference mode, so a grid first built during an evaluation can still be saved for a later backward.
+    with torch.inference_mode(False):
+        return coordinate_grid(height, width, device, dtype)
+
+
 def expected_coordinates(maps: Tensor) -> Tensor:
     """Spatial soft-argmax of probability maps (B, k, H, W) that sum to 1: the centroids (B, k, 2) as (x, y)."""
     height, width = maps.shape[-2:]
-    grid_x, grid_y = coordinate_grid(height, width, maps.device, maps.dtype)
+    grid_x, grid_y = _shared_coordinate_grid(height, width, maps.device, maps.dtype)
     flat = maps.flatten(-2)
     return torch.stack((flat @ grid_x, flat @ grid_y), dim=-1)
 
@@ -253,6 +267,8 @@ class StateQueriedCrossAttention(nn.Module):
     centroids; evaluation always uses the soft-argmax points.
     """
 
+    uses_position = True
+
     def __init__(
         self,
         token_encoder: ConvEncoder,
@@ -319,7 +335,11 @@ class StateQueriedCrossAttention(nn.Module):
         position = (
             self.camera_transform(position_base) - self.position_center_camera
         ) / self.position_scale_m
-        return torch.einsum("kcd,bd->bkc", self.query_weight, position) + self.query_bias  # (B, k, C)
+        # One matmul over the k*C query components: the einsum it replaces gave the same numbers, at twice
+        # the dispatch cost of a batch-1 inference step.
+        batch, (k, channels) = position.shape[0], self.query_bias.shape
+        weight = self.query_weight.reshape(k * channels, 3)
+        return nn.functional.linear(position, weight, self.query_bias.reshape(-1)).view(batch, k, channels)
 
     def logit_spread(self, image: Tensor, position_base: Tensor) -> tuple[Tensor, Tensor]:
         """How much each map depends on where the tool is: the SD over the tokens of the logits' part that
@@ -348,6 +368,8 @@ class StateQueriedCrossAttention(nn.Module):
 
 class SpatialSoftmaxAttention(nn.Module):
     """SARNN's attention generation: k key-point maps from the image alone, then a spatial soft-argmax."""
+
+    uses_position = False  # the model skips computing the end-effector position for it
 
     def __init__(self, keypoint_encoder: ConvEncoder, temperature: float):
         super().__init__()

@@ -263,7 +263,7 @@ class MinMaxScaler(nn.Module):
 
     def _span(self) -> Tensor:
         span = self.high - self.low
-        return torch.where(span == 0, torch.full_like(span, 1e-8), span)
+        return torch.where(span == 0, 1e-8, span)
 
     def to_raw(self, normalized: Tensor) -> Tensor:
         return (normalized + 1) / 2 * self._span() + self.low
@@ -301,15 +301,27 @@ class PredictiveRNN(nn.Module):
 
     def attend(self, image: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
         """Attention points (N, k, 2) and maps (N, k, Hm, Wm) for frames and their normalised states."""
-        return self.attention(image, self.end_effector_position(state))
+        position = self.end_effector_position(state) if self.attention.uses_position else None
+        return self.attention(image, position)
+
+    def _recur(self, points: Tensor, state: Tensor, hidden: tuple[Tensor, Tensor] | None):
+        return self.core(torch.cat((points.flatten(1), state), dim=-1), hidden)
 
     @in_float32
     def step(
         self, points: Tensor, state: Tensor, hidden: tuple[Tensor, Tensor] | None
     ) -> tuple[Tensor, Tensor, tuple[Tensor, Tensor]]:
         """One recurrent step: -> (next action, next points (B, k, 2), new hidden state)."""
-        h, c = self.core(torch.cat((points.flatten(1), state), dim=-1), hidden)
+        h, c = self._recur(points, state, hidden)
         return self.action_head(h), self.point_head(h).view_as(points), (h, c)
+
+    @in_float32
+    def act(
+        self, points: Tensor, state: Tensor, hidden: tuple[Tensor, Tensor] | None
+    ) -> tuple[Tensor, tuple[Tensor, Tensor]]:
+        """`step` without the point prediction, which only the training loss reads: -> (action, hidden)."""
+        h, c = self._recur(points, state, hidden)
+        return self.action_head(h), (h, c)
 
     def loss(
         self,
@@ -523,7 +535,7 @@ class PredictiveRNNPolicy(PreTrainedPolicy):
         if self._previous_state_prediction is not None and ratio < 1.0:
             state = ratio * state + (1.0 - ratio) * self._previous_state_prediction
         points, maps = self.model.attend(image, state)
-        action, _, self._hidden = self.model.step(points, state, self._hidden)
+        action, self._hidden = self.model.act(points, state, self._hidden)
         if ratio < 1.0:
             raw_action = self.action_scaler.to_raw(action)
             self._previous_state_prediction = self.model.state_scaler.to_normalized(raw_action)

@@ -39,6 +39,16 @@ def test_soft_argmax_of_a_uniform_map_is_the_centre():
     assert torch.allclose(expected_coordinates(maps), torch.full((3, 4, 2), 0.5), atol=1e-6)
 
 
+def test_a_grid_first_built_during_an_evaluation_still_trains():
+    # lerobot-train's periodic rollouts run the policy under inference mode before training goes on; the
+    # soft-argmax's cached coordinate grid must not become an inference tensor autograd cannot save.
+    with torch.inference_mode():
+        expected_coordinates(torch.full((1, 1, 5, 7), 1 / 35))
+    logits = torch.randn(2, 3, 5, 7, requires_grad=True)
+    expected_coordinates(torch.softmax(logits.flatten(-2), -1).view_as(logits)).sum().backward()
+    assert logits.grad is not None
+
+
 def test_heatmap_peaks_at_the_point():
     generator = HeatmapGenerator(9, 17, heatmap_size=0.01)
     heatmaps = generator(torch.tensor([[[0.25, 0.75]]]))

@@ -216,6 +216,16 @@ def test_select_action_carries_the_state_per_env_and_reset_clears_it(name):
 
 
 @pytest.mark.parametrize("name", MODELS)
+def test_the_action_step_is_the_training_step_without_the_point_head(name):
+    model = make(name).model
+    points, state = torch.rand(2, 6, 2), torch.rand(2, 7) * 2 - 1
+    hidden = (torch.randn(2, model.config.hidden_dim), torch.randn(2, model.config.hidden_dim))
+    action, _, (h, c) = model.step(points, state, hidden)
+    act_action, (act_h, act_c) = model.act(points, state, hidden)
+    assert torch.equal(act_action, action) and torch.equal(act_h, h) and torch.equal(act_c, c)
+
+
+@pytest.mark.parametrize("name", MODELS)
 def test_attention_is_inspectable(name):
     policy = make(name).eval()
     policy.select_action(step_batch(batch_size=2))
