@@ -9,12 +9,13 @@ Stages (each is reused when its output is already complete, unless --force):
                 side by side with one core each -> <out>/train/<model>, output in <out>/train/<model>.log
                 (a partial run resumes from its last checkpoint)
     3. eval     both models under distractors paper -> <out>/<model>/table1.json (with frames for the
-                figures), and none / strong -> <out>/<model>-<distractors>/table1.json
+                figures), and none / strong -> <out>/<model>-<distractors>/table1.json; lerobot-tairnn-eval
+                runs side by side, one per core, output in <eval dir>/eval.log
     4. figures  Figs. 5-8 and rollout videos -> <out>/figures/
     5. report   <out>/report.md: Table I beside the paper's numbers, success rates, figures, the
                 disturbance comparison, the machine, the date and the wall time of every stage.
 
-The library functions here (`record_dataset`, `train_models`, `evaluate_model`, ...) are shared with
+The library functions here (`record_dataset`, `train_models`, `evaluate_models`, ...) are shared with
 `lerobot_tairnn.study`.
 """
 
@@ -32,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_tairnn import trial_stats
+from lerobot_tairnn.evaluation_jobs import EvalJob, run_evaluation_jobs
 from lerobot_tairnn.record import simulation_mismatch
 from lerobot_tairnn.training_jobs import (
     TrainJob,
@@ -154,78 +156,10 @@ def train_models(jobs: Sequence[TrainJob], force: bool = False) -> str:
 # ------------------------------------------------------------------------------------------ evaluation
 
 
-def evaluation_complete(
-    eval_dir: Path,
-    checkpoint: Path,
-    distractors: str,
-    trials_per_area: int,
-    seed: int,
-    steps: int,
-    save_frames: bool,
-) -> bool:
-    """Whether `eval_dir` holds an evaluation of this checkpoint with these settings, newer than it, made on
-    the installed simulation (scene, constants, code) with the checkpoint's own `use_amp` (what the evaluator
-    now does by default)."""
-    from gym_forceps.hashes import compare_hashes
-
-    from lerobot_tairnn.predictive_rnn import amp_runs_natively
-
-    table, info = Path(eval_dir) / "table1.json", Path(eval_dir) / "run_info.json"
-    if not (table.is_file() and info.is_file()):
-        return False
-    run = json.loads(info.read_text())
-    policy_config = Path(checkpoint) / "config.json"
-    saved = json.loads(policy_config.read_text()) if policy_config.is_file() else {}
-    # What the evaluator runs: loading the config switches AMP off where it would be emulated.
-    use_amp = bool(saved.get("use_amp")) and amp_runs_natively(saved.get("device"))
-    same = (
-        run.get("checkpoint") == str(checkpoint)
-        and run.get("distractors") == distractors
-        and run.get("trials_per_area") == trials_per_area
-        and run.get("seed") == seed
-        and run.get("steps") == steps
-        and run.get("use_amp", False) == use_amp  # evaluations from before the flag ran in fp32
-        and "scene_sha256" in run
-        # evaluations from before the constants and code hashes are trusted, as their datasets are
-        and not compare_hashes(run)[0]
-    )
-    weights = Path(checkpoint) / "model.safetensors"
-    fresh = not weights.exists() or table.stat().st_mtime >= weights.stat().st_mtime
-    frames_ok = not save_frames or all((Path(eval_dir) / "frames" / f"{a}.npz").is_file() for a in AREAS)
-    return same and fresh and frames_ok
-
-
-def evaluate_model(
-    checkpoint: Path,
-    eval_dir: Path,
-    distractors: str,
-    trials_per_area: int,
-    seed: int = 0,
-    steps: int = 100,
-    save_frames: bool = False,
-    batch_size: int = 5,
-    force: bool = False,
-) -> str:
-    """Run the evaluator in this process (no interpreter start-up per run); reuse a matching result."""
-    from lerobot_tairnn.evaluate import EnvArgs, EvalArgs, ForcepsEvalConfig, PolicyArgs, evaluate_checkpoint
-
-    if not force and evaluation_complete(
-        eval_dir, checkpoint, distractors, trials_per_area, seed, steps, save_frames
-    ):
-        log.info("evaluation %s is up to date: reused", eval_dir)
-        return "reused"
-    if Path(eval_dir).exists():
-        shutil.rmtree(eval_dir)
-    cfg = ForcepsEvalConfig(
-        policy=PolicyArgs(path=str(checkpoint), device="cpu"),
-        env=EnvArgs(distractors=distractors, steps=steps),
-        eval=EvalArgs(trials_per_area=trials_per_area, batch_size=batch_size),
-        output_dir=Path(eval_dir),
-        seed=seed,
-        save_frames=save_frames,
-    )
-    evaluate_checkpoint(cfg)
-    return "ran"
+def evaluate_models(jobs: Sequence[EvalJob], force: bool = False) -> str:
+    """Run every evaluation not already done, side by side (see `evaluation_jobs`); "ran" or "reused"."""
+    status = run_evaluation_jobs(jobs, force)
+    return "ran" if "ran" in status.values() else "reused"
 
 
 def eval_dir_name(model: str, distractors: str) -> str:
@@ -528,22 +462,22 @@ def run_demo(
         for m in MODELS
     ]
     timer.run(f"train {' + '.join(MODELS)}", lambda: train_models(jobs, force))
-    for level in ("paper", *[lv for lv in levels if lv != "paper"]):
-        for model in MODELS:
-            timer.run(
-                f"eval {model} ({level})",
-                lambda m=model, lv=level: evaluate_model(
-                    checkpoint_path(output_dir / "train" / m),
-                    output_dir / eval_dir_name(m, lv),
-                    lv,
-                    trials_per_area,
-                    seed,
-                    steps,
-                    save_frames=(lv == "paper"),
-                    batch_size=batch_size,
-                    force=force,
-                ),
-            )
+    levels = ("paper", *[lv for lv in levels if lv != "paper"])
+    eval_jobs = [
+        EvalJob(
+            checkpoint_path(output_dir / "train" / model),
+            output_dir / eval_dir_name(model, level),
+            level,
+            trials_per_area,
+            seed,
+            steps,
+            save_frames=(level == "paper"),
+            batch_size=batch_size,
+        )
+        for level in levels
+        for model in MODELS
+    ]
+    timer.run(f"eval {' + '.join(MODELS)} ({', '.join(levels)})", lambda: evaluate_models(eval_jobs, force))
     timer.run("figures", lambda: draw_figures(output_dir, force))
     settings = {
         "trials_per_area": trials_per_area,

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_tairnn import demo, trial_stats
+from lerobot_tairnn.evaluation_jobs import EvalJob, evaluation_complete
 from lerobot_tairnn.record import simulation_mismatch
 from lerobot_tairnn.training_jobs import TrainJob, checkpoint_path, configured_seed, configured_steps
 from lerobot_tairnn.trial_stats import AREAS
@@ -108,9 +109,9 @@ def adopt_demo_evaluation(
     """Copy the demo's evaluation of `checkpoint` into `eval_dir` (without its saved frames) when it was made
     with the study's settings, so the study does not run it again. Returns whether it did."""
     settings = (checkpoint, distractors, trials_per_area, seed, steps)
-    if demo.evaluation_complete(eval_dir, *settings, save_frames=False):
+    if evaluation_complete(eval_dir, *settings, save_frames=False):
         return False
-    if not demo.evaluation_complete(demo_eval, *settings, save_frames=False):
+    if not evaluation_complete(demo_eval, *settings, save_frames=False):
         return False
     if Path(eval_dir).exists():
         shutil.rmtree(eval_dir)
@@ -419,6 +420,7 @@ def run_study(
         ]
         if jobs:
             timer.run(f"train {n}", lambda jobs=jobs: demo.train_models(jobs, force))
+        evaluations = []  # (row, job) in the report's order
         for lv in levels:
             for m, s in runs:
                 eval_dir = output_dir / run_name(m, n, lv, s)
@@ -433,29 +435,12 @@ def run_study(
                         seed,
                         steps,
                     )
-                timer.run(
-                    f"eval {m} {n}{'' if s is None else f' seed {s}'} ({lv})",
-                    lambda c=checkpoint, d=eval_dir, lv=lv: demo.evaluate_model(
-                        c,
-                        d,
-                        lv,
-                        trials_per_area,
-                        seed,
-                        steps,
-                        save_frames=False,
-                        batch_size=batch_size,
-                        force=force,
-                    ),
-                )
-                rows.append(
-                    {
-                        "model": m,
-                        "demos": n,
-                        "distractors": lv,
-                        "seed": config_seeds[m] if s is None else s,
-                        "table": demo.load_json(eval_dir / "table1.json"),
-                    }
-                )
+                row = {"model": m, "demos": n, "distractors": lv, "seed": config_seeds[m] if s is None else s}
+                job = EvalJob(checkpoint, eval_dir, lv, trials_per_area, seed, steps, batch_size=batch_size)
+                evaluations.append((row, job))
+        eval_jobs = [job for _, job in evaluations]
+        timer.run(f"eval {n}", lambda js=eval_jobs: demo.evaluate_models(js, force))
+        rows += [{**row, "table": demo.load_json(job.eval_dir / "table1.json")} for row, job in evaluations]
     settings = {"trials_per_area": trials_per_area, "seed": seed, "steps": steps, "train_steps": train_steps}
     report = write_study_report(output_dir, rows, timer, settings)
     log.info("report: %s", report)

@@ -234,7 +234,7 @@ def test_the_study_gives_each_model_the_same_steps_growing_with_the_data(tmp_pat
     jobs, captured = [], {}
     monkeypatch.setattr(demo, "record_dataset", lambda *args: "ran")
     monkeypatch.setattr(demo, "train_models", lambda js, force: jobs.extend(js) or "ran")
-    monkeypatch.setattr(demo, "evaluate_model", lambda *args, **kwargs: "ran")
+    monkeypatch.setattr(demo, "evaluate_models", lambda *args, **kwargs: "ran")
     monkeypatch.setattr(demo, "load_json", lambda path: {})
     monkeypatch.setattr(
         study, "write_study_report", lambda out, rows, timer, settings: captured.update(settings) or out
@@ -273,7 +273,11 @@ def fake_study(tmp_path, monkeypatch, reuse_demo: bool, **kwargs) -> tuple[list,
     jobs, evals, captured = [], [], {}
     monkeypatch.setattr(demo, "record_dataset", lambda *args: "ran")
     monkeypatch.setattr(demo, "train_models", lambda js, force: jobs.extend(js) or "ran")
-    monkeypatch.setattr(demo, "evaluate_model", lambda c, d, *args, **kw: evals.append((c, d)) or "ran")
+    monkeypatch.setattr(
+        demo,
+        "evaluate_models",
+        lambda js, force: evals.extend((j.checkpoint, j.eval_dir) for j in js) or "ran",
+    )
     monkeypatch.setattr(demo, "load_json", lambda path: {})
     monkeypatch.setattr(study, "demo_run_reusable", lambda *args: reuse_demo)
     monkeypatch.setattr(study, "adopt_demo_evaluation", lambda *args: False)

@@ -1,0 +1,64 @@
+"""The side-by-side evaluation runner of `make demo` / `make study` (its success path runs in test_demo.py)."""
+
+import json
+from pathlib import Path
+
+import draccus
+import pytest
+from gym_forceps.hashes import code_sha256, constants_sha256, scene_sha256
+
+from lerobot_tairnn.evaluate import ForcepsEvalConfig
+from lerobot_tairnn.evaluation_jobs import EvalJob, run_evaluation_jobs
+
+
+def fake_evaluation(job: EvalJob) -> None:
+    """What the evaluator leaves in `job.eval_dir` for `job`'s settings."""
+    job.eval_dir.mkdir(parents=True)
+    (job.eval_dir / "table1.json").write_text("{}")
+    run = {
+        "checkpoint": str(job.checkpoint),
+        "distractors": job.distractors,
+        "trials_per_area": job.trials_per_area,
+        "seed": job.seed,
+        "steps": job.steps,
+        "use_amp": False,
+        "scene_sha256": scene_sha256(),
+        "constants_sha256": constants_sha256(),
+        "code_sha256": code_sha256(),
+    }
+    (job.eval_dir / "run_info.json").write_text(json.dumps(run))
+
+
+def test_the_command_asks_the_evaluator_for_the_jobs_settings(tmp_path):
+    job = EvalJob(
+        tmp_path / "ckpt", tmp_path / "sarnn-strong", "strong", 7, seed=3, steps=50, save_frames=True
+    )
+    cmd = job.command()
+    assert Path(cmd[0]).name == "lerobot-tairnn-eval"
+    cfg = draccus.parse(ForcepsEvalConfig, args=cmd[1:])
+    assert (cfg.policy.path, cfg.policy.device) == (str(job.checkpoint), "cpu")
+    assert (cfg.env.distractors, cfg.env.steps, cfg.eval.trials_per_area, cfg.eval.batch_size) == (
+        "strong",
+        50,
+        7,
+        5,
+    )
+    assert (cfg.seed, cfg.save_frames, cfg.output_dir) == (3, True, job.eval_dir)
+
+
+def test_a_matching_evaluation_is_reused_and_one_with_other_settings_is_redone(tmp_path):
+    job = EvalJob(tmp_path / "ckpt", tmp_path / "sarnn", "paper", 10)
+    fake_evaluation(job)
+    assert job.command() is None
+    assert run_evaluation_jobs([job]) == {"sarnn": "reused"}
+    other = EvalJob(job.checkpoint, job.eval_dir, "paper", 3)  # same folder, fewer trials
+    assert other.command() is not None
+    assert list(job.eval_dir.iterdir()) == []  # the old result is gone, not mixed with the new one
+
+
+def test_a_failed_evaluation_raises_naming_its_log_and_the_other_run_finishes(tmp_path):
+    jobs = [EvalJob(tmp_path / f"no_checkpoint_{n}", tmp_path / "evals" / n, "paper", 1) for n in ("a", "b")]
+    with pytest.raises(RuntimeError, match=r"evaluation failed for a \(see .*a/eval\.log\), b"):
+        run_evaluation_jobs(jobs)
+    for job in jobs:
+        assert "no_checkpoint" in job.log_path.read_text()  # the evaluator's own error, kept for the user
