@@ -125,15 +125,4 @@ def run_evaluation_jobs(jobs: Sequence[EvalJob], force: bool = False, parallel: 
     Returns {job name: "ran" | "reused"}. Raises when a run fails, after the others have finished, naming
     the log that holds its output; finished evaluations stay.
     """
-    pending = [(job, cmd) for job in jobs if (cmd := job.command(force)) is not None]
-    status = {job.name: "reused" for job in jobs}
-    if not pending:
-        return status
-    failed = run_side_by_side(pending, parallel, "eval", "trial")
-    status.update({job.name: "ran" for job, _ in pending if job not in failed})
-    if failed:
-        raise RuntimeError(
-            "evaluation failed for "
-            + ", ".join(f"{job.name} (see {job.log_path})" for job in jobs if job in failed)
-        )
-    return status
+    return run_side_by_side(jobs, force, parallel, "evaluation", "trial")

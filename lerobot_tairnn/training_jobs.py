@@ -316,19 +316,25 @@ def log_tail(log_path: Path, lines: int = 15) -> str:
 
 
 def run_side_by_side(
-    pending: Sequence[tuple[Any, list[str]]], parallel: int | None, action: str, unit: str
-) -> list:
-    """Run the command of each (job, command) in `pending`, up to `parallel` at once (default: as many as
-    there are jobs and cores), each with an equal share of the cores, its output in `job.log_path` and a
-    progress bar read from that log. `action` ("train", "eval") and `unit` ("step", "trial") label the bars.
+    jobs: Sequence[Any], force: bool, parallel: int | None, label: str, unit: str
+) -> dict[str, str]:
+    """Run the command each job still needs, up to `parallel` at once (default: as many as there are jobs and
+    cores), each with an equal share of the cores, its output in `job.log_path` and a progress bar read from
+    that log, labelled `label` ("training", "evaluation") and counted in `unit` ("step", "trial").
 
-    A job needs `name`, `log_path` and `finished()`. Returns the jobs that failed (a non-zero exit, or not
-    `finished()` afterwards), once every other job has finished; an interrupt stops the running commands.
+    A job needs `name`, `log_path`, `command(force)` (None when there is nothing to do) and `finished()`.
+    Returns {job name: "ran" | "reused"}. Raises when a run fails (a non-zero exit, or not `finished()`
+    afterwards), once every other job has finished, naming the log that holds its output; an interrupt stops
+    the running commands.
     """
+    pending = [(job, cmd) for job in jobs if (cmd := job.command(force)) is not None]
+    status = {job.name: "reused" for job in jobs}
+    if not pending:
+        return status
     parallel = max(1, min(parallel or cores(), len(pending)))
     threads = max(1, cores() // parallel)
     env = child_env(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
-    log.info("%s: %d run(s), %d at a time with %d thread(s) each", action, len(pending), parallel, threads)
+    log.info("%s: %d run(s), %d at a time with %d thread(s) each", label, len(pending), parallel, threads)
     queue, running, failed = list(pending), [], []
     bars: dict[str, tqdm] = {}
     try:
@@ -340,7 +346,7 @@ def run_side_by_side(
                 with open(job.log_path, "ab" if resume else "wb") as out:
                     process = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
                 running.append((job, cmd, process))
-                bars[job.name] = tqdm(desc=f"{action} {job.name}", unit=unit, position=len(bars), leave=True)
+                bars[job.name] = tqdm(desc=f"{label} {job.name}", unit=unit, position=len(bars), leave=True)
             time.sleep(2.0)
             for job, cmd, process in list(running):
                 progress = read_progress(job.log_path)
@@ -361,16 +367,20 @@ def run_side_by_side(
                         job.log_path,
                         log_tail(job.log_path),
                     )
+                else:
+                    status[job.name] = "ran"
     finally:
-        for (
-            _,
-            _,
-            process,
-        ) in running:  # interrupted: stop the children (training checkpoints stay for a resume)
+        # Interrupted: stop the children (a training run's checkpoints stay for a resume).
+        for _, _, process in running:
             process.terminate()
         for bar in bars.values():
             bar.close()
-    return failed
+    if failed:
+        raise RuntimeError(
+            f"{label} failed for "
+            + ", ".join(f"{job.name} (see {job.log_path})" for job in jobs if job in failed)
+        )
+    return status
 
 
 def run_training_jobs(jobs: Sequence[TrainJob], force: bool = False, parallel: int | None = None) -> dict:
@@ -379,63 +389,4 @@ def run_training_jobs(jobs: Sequence[TrainJob], force: bool = False, parallel: i
     Returns {job name: "ran" | "reused"} (the name is the model, with the seed when the job sets one). Raises
     when a run fails, after the others have finished, naming the log that holds its output.
     """
-    pending = [(job, cmd) for job in jobs if (cmd := job.command(force)) is not None]
-    status = {job.name: "reused" for job in jobs}
-    if not pending:
-        return status
-    failed = run_side_by_side(pending, parallel, "train", "step")
-    status.update({job.name: "ran" for job, _ in pending if job not in failed})
-    if failed:
-        raise RuntimeError(
-            "training failed for "
-            + ", ".join(f"{job.name} (see {job.log_path})" for job in jobs if job in failed)
-        )
-    return status
-    parallel = max(1, min(parallel or cores(), len(pending)))
-    threads = max(1, cores() // parallel)
-    env = child_env(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
-    log.info("training %d run(s), %d at a time with %d thread(s) each", len(pending), parallel, threads)
-    queue, running, failed = list(pending), [], []
-    bars: dict[str, tqdm] = {}
-    try:
-        while queue or running:
-            while queue and len(running) < parallel:
-                job, cmd = queue.pop(0)
-                log.info("$ %s  > %s", " ".join(cmd), job.log_path)
-                resume = "--resume=true" in cmd  # a resumed run continues its log; a new run starts one
-                with open(job.log_path, "ab" if resume else "wb") as out:
-                    process = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
-                running.append((job, process))
-                bars[job.name] = tqdm(desc=f"train {job.name}", unit="step", position=len(bars), leave=True)
-            time.sleep(2.0)
-            for job, process in list(running):
-                progress = read_progress(job.log_path)
-                if progress is not None:
-                    bar = bars[job.name]
-                    bar.total = progress[1]
-                    bar.update(progress[0] - bar.n)
-                if process.poll() is None:
-                    continue
-                running.remove((job, process))
-                if process.returncode != 0 or not job.finished():
-                    failed.append(job)
-                    log.error(
-                        "lerobot-train for %s failed (exit %s); its output is in %s:\n%s",
-                        job.name,
-                        process.returncode,
-                        job.log_path,
-                        log_tail(job.log_path),
-                    )
-                else:
-                    status[job.name] = "ran"
-    finally:
-        for _, process in running:  # interrupted: stop the children, their checkpoints stay for a resume
-            process.terminate()
-        for bar in bars.values():
-            bar.close()
-    if failed:
-        raise RuntimeError(
-            "training failed for "
-            + ", ".join(f"{job.name} (see {job.log_path})" for job in jobs if job in failed)
-        )
-    return status
+    return run_side_by_side(jobs, force, parallel, "training", "step")
