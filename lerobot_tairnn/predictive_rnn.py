@@ -304,23 +304,20 @@ class PredictiveRNN(nn.Module):
         position = self.end_effector_position(state) if self.attention.uses_position else None
         return self.attention(image, position)
 
-    def _recur(self, points: Tensor, state: Tensor, hidden: tuple[Tensor, Tensor] | None):
-        return self.core(torch.cat((points.flatten(1), state), dim=-1), hidden)
-
     @in_float32
     def step(
         self, points: Tensor, state: Tensor, hidden: tuple[Tensor, Tensor] | None
     ) -> tuple[Tensor, Tensor, tuple[Tensor, Tensor]]:
         """One recurrent step: -> (next action, next points (B, k, 2), new hidden state)."""
-        h, c = self._recur(points, state, hidden)
-        return self.action_head(h), self.point_head(h).view_as(points), (h, c)
+        action, (h, c) = self.act(points, state, hidden)
+        return action, self.point_head(h).view_as(points), (h, c)
 
     @in_float32
     def act(
         self, points: Tensor, state: Tensor, hidden: tuple[Tensor, Tensor] | None
     ) -> tuple[Tensor, tuple[Tensor, Tensor]]:
         """`step` without the point prediction, which only the training loss reads: -> (action, hidden)."""
-        h, c = self._recur(points, state, hidden)
+        h, c = self.core(torch.cat((points.flatten(1), state), dim=-1), hidden)
         return self.action_head(h), (h, c)
 
     def loss(

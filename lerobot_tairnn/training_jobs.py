@@ -6,7 +6,8 @@ one thread each finish the pair sooner than one after the other: 12.0-12.9 min i
 for each run alone (benchmarks/bench_parallel_training.py measures the compute part alone). `run_training_jobs`
 starts every unfinished run, gives each an equal share of the cores, writes each run's output to
 `<train_dir>.log`, notes which recording of the dataset it trains on in `<train_dir>.dataset.json`, and shows
-one progress bar per run, read from those logs.
+one progress bar per run, read from those logs. The runner itself, `run_side_by_side`, also runs the
+evaluations (`evaluation_jobs`).
 """
 
 import hashlib
