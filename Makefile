@@ -19,10 +19,14 @@ $(STAMP): pyproject.toml
 		echo "Creating $(VENV) with $(PYTHON312)"; $(PYTHON312) -m venv $(VENV); fi
 	@bash scripts/check_system_libs.sh
 	@bash scripts/check_disk_space.sh $(VENV) 8
-	@# No pip cache: PyPI's torch for x86_64 is the CUDA build (~3.5 GB of wheels), and a cached copy of it
-	@# beside the installed one doubled the disk this step needs.
-	PIP_NO_CACHE_DIR=1 $(PY) -m pip install --quiet --upgrade pip
-	PIP_NO_CACHE_DIR=1 $(PY) -m pip install --quiet -e '.[dev]'
+	@# uv installs the same versions as pip about three times as fast (PyPI's torch for x86_64 is the CUDA
+	@# build, ~3.5 GB of wheels, which pip fetches and unpacks one at a time). Its cache sits inside the venv,
+	@# on the same disk, so the installed files are hard links to it and deleting it frees no more than the
+	@# wheels: the disk this step needs stays about the venv's size. pip is the fallback.
+	PIP_NO_CACHE_DIR=1 $(PY) -m pip install --quiet uv
+	UV_CACHE_DIR=$(VENV)/.uv-cache UV_NATIVE_TLS=1 $(VENV)/bin/uv pip install --python $(PY) --quiet -e '.[dev]' \
+		|| { echo "uv failed; installing with pip"; PIP_NO_CACHE_DIR=1 $(PY) -m pip install --quiet -e '.[dev]'; }
+	rm -rf $(VENV)/.uv-cache
 	@# torchcodec (pulled in by lerobot) needs system FFmpeg libraries this image lacks; without it LeRobot
 	@# decodes video with PyAV after one warning, instead of a long traceback on every dataset load.
 	$(PY) -m pip uninstall --quiet --yes torchcodec
