@@ -286,11 +286,15 @@ def attention_table(tables: dict[str, dict]) -> str:
 
 
 def stage_table(stages: dict[str, dict], ran: dict[str, str]) -> str:
+    """This invocation's stages (run or reused) with the wall time each took when it ran. Entries in
+    stages.json from stages this version no longer has (an older version's per-evaluation stages, say) are
+    left out, so the total is the time this pipeline takes."""
     lines = ["| Stage | This invocation | Wall time when it ran [s] |", "|---|---|---|"]
     total = 0.0
-    for name, s in stages.items():
-        total += s.get("wall_s", 0.0)
-        lines.append(f"| {name} | {ran.get(name, 'not run')} | {s.get('wall_s', 0.0):.1f} |")
+    for name, status in ran.items():
+        wall_s = stages.get(name, {}).get("wall_s", 0.0)
+        total += wall_s
+        lines.append(f"| {name} | {status} | {wall_s:.1f} |")
     lines.append(f"| **total** | | **{total:.1f}** ({total / 60:.1f} min) |")
     return "\n".join(lines)
 

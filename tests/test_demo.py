@@ -8,7 +8,7 @@ import pytest
 from gym_forceps.hashes import code_sha256, constants_sha256, scene_sha256
 
 from lerobot_tairnn.camera_info import write_camera_info
-from lerobot_tairnn.demo import main, record_dataset
+from lerobot_tairnn.demo import main, record_dataset, stage_table
 from lerobot_tairnn.predictive_rnn import cpu_has_native_bf16
 from lerobot_tairnn.record import recorder_sha256
 
@@ -104,3 +104,18 @@ def test_a_finished_dataset_is_reused_only_when_recorded_on_the_installed_scene(
     else:  # a dataset from before scene hashes cannot be checked: reused, with a warning
         assert record_dataset(root, 2) == "reused"
     assert (root / "meta" / "info.json").is_file()
+
+
+def test_the_stage_table_counts_only_the_stages_of_this_invocation():
+    # stages.json of an outputs folder made by an older version: two per-model evaluation stages that the
+    # current pipeline runs as one
+    stages = {
+        "record": {"wall_s": 60.0},
+        "eval sarnn (paper)": {"wall_s": 70.0},
+        "eval tairnn (paper)": {"wall_s": 80.0},
+        "eval sarnn + tairnn (paper)": {"wall_s": 90.0},
+    }
+    table = stage_table(stages, {"record": "reused", "eval sarnn + tairnn (paper)": "ran"})
+    assert "eval sarnn (paper)" not in table
+    assert "| record | reused | 60.0 |" in table
+    assert "**150.0** (2.5 min)" in table
