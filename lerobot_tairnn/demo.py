@@ -453,8 +453,10 @@ def run_demo(
     force: bool = False,
     levels: Sequence[str] = DISTRACTOR_LEVELS,
     config_dir: Path | None = None,
+    training_steps: int | None = None,
 ) -> Path:
-    """The whole `make demo` pipeline; returns the report path."""
+    """The whole `make demo` pipeline; returns the report path. `training_steps` overrides the quick
+    configs' optimiser steps (None: what they set)."""
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     timer = StageTimer(output_dir)
@@ -462,7 +464,9 @@ def run_demo(
     repo_id = f"local/forceps{num_episodes}"
     timer.run("record", lambda: record_dataset(data_root, num_episodes, seed, force, repo_id))
     jobs = [
-        TrainJob(m, data_root, output_dir / "train" / m, train_config_path(m, config_dir), repo_id)
+        TrainJob(
+            m, data_root, output_dir / "train" / m, train_config_path(m, config_dir), repo_id, training_steps
+        )
         for m in MODELS
     ]
     timer.run(f"train {' + '.join(MODELS)}", lambda: train_models(jobs, force))
@@ -533,6 +537,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     parser.add_argument("--output_dir", type=Path, default=Path("outputs/demo"))
     parser.add_argument("--num_episodes", type=int, default=15, help="demonstrations to record (paper: 15)")
+    parser.add_argument(
+        "--training_steps",
+        type=int,
+        default=None,
+        help="optimiser steps of both trainings (default: the quick configs', 1500); see the README's Speed "
+        "section for what half of them costs on a CPU without bfloat16 instructions",
+    )
     add_run_arguments(parser)
     args = parser.parse_args(argv)
     setup_logging()
@@ -546,6 +557,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         args.force,
         args.levels,
         args.config_dir,
+        args.training_steps,
     )
     print(f"wrote {report}")
 

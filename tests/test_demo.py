@@ -34,6 +34,7 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
         "--num_episodes=2",
         "--trials_per_area=1",
         "--steps=8",
+        "--training_steps=2",  # the tiny configs say 3
         "--levels",
         "paper",
     ]
@@ -63,6 +64,12 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
     assert checkpoint.stat().st_mtime == mtime
     rerun = json.loads((out / "stages.json").read_text())
     assert all(rerun[name]["status"] == "reused" for name in rerun if name in stages and name != "report")
+    trained = json.loads((checkpoint.parent / "train_config.json").read_text())
+    assert trained["steps"] == 2
+    # without the override the configs ask for 3 steps: the finished run is neither reused nor overwritten
+    with pytest.raises(ValueError, match="steps"):
+        main([a for a in args if not a.startswith("--training_steps")])
+    assert checkpoint.stat().st_mtime == mtime
 
 
 @pytest.mark.parametrize(
