@@ -22,9 +22,11 @@ $(STAMP): pyproject.toml
 	@# uv installs the same versions as pip about three times as fast (PyPI's torch for x86_64 is the CUDA
 	@# build, ~3.5 GB of wheels, which pip fetches and unpacks one at a time). Its cache sits inside the venv,
 	@# on the same disk, so the installed files are hard links to it and deleting it frees no more than the
-	@# wheels: the disk this step needs stays about the venv's size. pip is the fallback.
+	@# wheels: the disk this step needs stays about the venv's size. It compiles the bytecode as pip does:
+	@# where PYTHONDONTWRITEBYTECODE is set (as on our machines) Python never writes it, and every process
+	@# compiled torch and lerobot again (the test suite took 13 min instead of 7). pip is the fallback.
 	PIP_NO_CACHE_DIR=1 $(PY) -m pip install --quiet uv
-	UV_CACHE_DIR=$(VENV)/.uv-cache UV_NATIVE_TLS=1 $(VENV)/bin/uv pip install --python $(PY) --quiet -e '.[dev]' \
+	UV_CACHE_DIR=$(VENV)/.uv-cache UV_NATIVE_TLS=1 $(VENV)/bin/uv pip install --python $(PY) --quiet --compile-bytecode -e '.[dev]' \
 		|| { echo "uv failed; installing with pip"; PIP_NO_CACHE_DIR=1 $(PY) -m pip install --quiet -e '.[dev]'; }
 	rm -rf $(VENV)/.uv-cache
 	@# torchcodec (pulled in by lerobot) needs system FFmpeg libraries this image lacks; without it LeRobot
