@@ -21,8 +21,8 @@ $(STAMP): pyproject.toml
 	@bash scripts/check_disk_space.sh $(VENV) 8
 	@# uv installs the same versions as pip about three times as fast (PyPI's torch for x86_64 is the CUDA
 	@# build, ~3.5 GB of wheels, which pip fetches and unpacks one at a time). Its cache sits inside the venv,
-	@# on the same disk, so the installed files are hard links to it and deleting it frees no more than the
-	@# wheels: the disk this step needs stays about the venv's size. It compiles the bytecode as pip does:
+	@# on the same disk, so the installed files are hard links into it: the install needs about the venv's
+	@# size of disk, and deleting the cache afterwards leaves the venv whole. It compiles the bytecode as pip does:
 	@# where PYTHONDONTWRITEBYTECODE is set (as on our machines) Python never writes it, and every process
 	@# compiled torch and lerobot again (the test suite took 13 min instead of 7). pip is the fallback.
 	PIP_NO_CACHE_DIR=1 $(PY) -m pip install --quiet uv
