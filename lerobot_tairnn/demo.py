@@ -541,7 +541,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         "--training_steps",
         type=int,
         default=None,
-        help="optimiser steps of both trainings (default: the quick configs', 1500); see the README's Speed "
+        help="optimiser steps of both trainings (default: the quick configs' steps); see the README's Speed "
         "section for what half of them costs on a CPU without bfloat16 instructions",
     )
     add_run_arguments(parser)
