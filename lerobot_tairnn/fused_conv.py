@@ -11,8 +11,8 @@ gradient of a transposed convolution, which is summed directly (see `backward`).
 Used only while autograd records (training): under no_grad (select_action, the evaluators) the layers run as
 plain modules, so evaluations are not changed by it at all. In fp32 the fused forward equals the plain one bit
 for bit; in bfloat16 it rounds once instead of twice, which moves the negative outputs by up to one bfloat16
-step. Elsewhere (another device, a padding mode other than zeros, a PyTorch build without the oneDNN op) the
-plain modules run.
+step. Elsewhere (another device, a padding mode other than zeros, a PyTorch build or CPU without the oneDNN op
+for the dtype) the plain modules run.
 """
 
 import contextlib
@@ -79,20 +79,25 @@ class ConvLeakyReLUFunction(torch.autograd.Function):
 
 
 @functools.cache
-def fused_kernel_available() -> bool:
-    """Whether this PyTorch build has oneDNN's fused convolutions (tried once on a tiny input)."""
+def fused_kernel_available(dtype: torch.dtype = torch.float32) -> bool:
+    """Whether this PyTorch build has oneDNN's fused convolutions for `dtype` on this CPU (tried once on a
+    tiny input). oneDNN's bfloat16 path needs AVX512BW/VL/DQ or AVX-NE-CONVERT: on an AVX2-only CPU (an
+    AMD EPYC here) it raises, while PyTorch's plain bfloat16 convolutions still run."""
     try:
-        x, w, b = torch.zeros(1, 1, 3, 3), torch.zeros(1, 1, 1, 1), torch.zeros(1)
-        torch.ops.mkldnn._convolution_pointwise(x, w, b, [0, 0], [1, 1], [1, 1], 1, "leaky_relu", [0.1], "")
-        torch.ops.mkldnn._convolution_transpose_pointwise(
-            x, w, b, [0, 0], [0, 0], [1, 1], [1, 1], 1, "leaky_relu", [0.1], ""
-        )
+        x, w, b = (torch.zeros(shape, dtype=dtype) for shape in ((1, 1, 3, 3), (1, 1, 1, 1), (1,)))
+        with torch.autocast("cpu", enabled=False), torch.no_grad():
+            torch.ops.mkldnn._convolution_pointwise(
+                x, w, b, [0, 0], [1, 1], [1, 1], 1, "leaky_relu", [0.1], ""
+            )
+            torch.ops.mkldnn._convolution_transpose_pointwise(
+                x, w, b, [0, 0], [0, 0], [1, 1], [1, 1], 1, "leaky_relu", [0.1], ""
+            )
         return True
     except (AttributeError, RuntimeError, NotImplementedError, TypeError):
         return False
 
 
-def fusable(conv: nn.Module, x: Tensor) -> bool:
+def fusable(conv: nn.Module, x: Tensor, dtype: torch.dtype) -> bool:
     return (
         _enabled
         and torch.is_grad_enabled()
@@ -102,17 +107,17 @@ def fusable(conv: nn.Module, x: Tensor) -> bool:
         and conv.groups == 1
         and tuple(conv.dilation) == (1, 1)
         and conv.bias is not None
-        and fused_kernel_available()
+        and fused_kernel_available(dtype)
     )
 
 
 def conv_leaky_relu(conv: nn.Module, activation: nn.LeakyReLU, x: Tensor) -> Tensor:
     """`activation(conv(x))`, fused on the CPU while training (see the module docstring)."""
-    if not fusable(conv, x):
-        return activation(conv(x))
     # What autocast would do for conv2d: run it in the autocast dtype. The casts are recorded by autograd,
     # so the gradients reach the fp32 parameters.
     dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else x.dtype
+    if not fusable(conv, x, dtype):
+        return activation(conv(x))
     transposed = isinstance(conv, nn.ConvTranspose2d)
     with torch.autocast("cpu", enabled=False):
         return ConvLeakyReLUFunction.apply(

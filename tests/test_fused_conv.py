@@ -22,7 +22,8 @@ def outputs_and_gradients(module, inputs, fused: bool, monkeypatch, amp: bool = 
             out = module(x)
     weights = torch.linspace(-1.0, 1.0, out.numel()).view_as(out)  # both signs of every LeakyReLU slope
     (out.float() * weights).sum().backward()
-    assert len(calls) == (len(module.net) // 2 if fused else 0)
+    kernel = fused_conv.fused_kernel_available(torch.bfloat16 if amp else torch.float32)
+    assert len(calls) == (len(module.net) // 2 if fused and kernel else 0)
     return [out.detach().float(), x.grad, *[p.grad.clone() for p in module.parameters()]]
 
 
@@ -44,6 +45,8 @@ def test_fused_layers_match_the_plain_ones_in_value_and_gradient(strides, monkey
         # In bfloat16 both round everywhere; the fused layers are no farther from fp32 than the plain ones.
         plain_bf16 = relative_errors(outputs_and_gradients(module, inputs, False, monkeypatch, True), exact)
         fused_bf16 = relative_errors(outputs_and_gradients(module, inputs, True, monkeypatch, True), exact)
+        if not fused_conv.fused_kernel_available(torch.bfloat16):
+            assert fused_bf16 == plain_bf16  # no oneDNN bfloat16 path on this CPU: the plain layers ran
         assert max(fused_bf16) < 0.1  # the image gradient: about 6 % either way, through three layers
         assert all(f < 1.5 * p + 1e-3 for f, p in zip(fused_bf16, plain_bf16, strict=True))
         assert all(p.grad.dtype == torch.float32 for p in module.parameters())
