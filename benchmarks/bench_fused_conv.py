@@ -1,7 +1,7 @@
 """Training speed with each convolution fused with its LeakyReLU (lerobot_tairnn/fused_conv.py) against the
 plain layers, side by side in one process.
 
-    python benchmarks/bench_fused_conv.py            # about 3 minutes on 2 cores
+    python benchmarks/bench_fused_conv.py            # about 4 minutes on 2 cores
     python benchmarks/bench_fused_conv.py --quick    # fewer rounds
 
 For each case two identical policies (same seed) take optimiser steps on the same synthetic batch, one with
@@ -23,6 +23,8 @@ CASES = (  # (label, model, encoder strides, sequence length, batch, bf16 amp)
     ("reference shapes", "tairnn", (1, 1, 1), 24, 5, True),
     ("quick preset", "sarnn", (2, 2, 1), 48, 8, True),
     ("quick preset", "tairnn", (2, 2, 1), 48, 8, True),
+    ("quick preset", "sarnn", (2, 2, 1), 48, 8, False),  # what a CPU without bfloat16 instructions trains
+    ("quick preset", "tairnn", (2, 2, 1), 48, 8, False),
 )
 
 
@@ -40,6 +42,9 @@ def main() -> None:
     rounds = 2 if args.quick else 3
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; best of 3 steps per round")
     for label, model, strides, steps, batch_size, amp in CASES:
+        if amp and not fused_kernel_available(torch.bfloat16):
+            print(f"{label:<17} {model:<6} bf16 amp: skipped, this CPU has no oneDNN bfloat16 convolution")
+            continue
         batch = training_batch(batch_size, steps)
         runs = {}
         for fused in (False, True):
