@@ -6,11 +6,12 @@ Stages (each is reused when its output is already complete, unless --force):
     1. record   the default 15-episode dataset (lerobot-tairnn-record) -> <out>/data
                 (a partial dataset is completed with --resume=true)
     2. train    SARNN and TAIRNN with the stock lerobot-train and configs/train_<model>_quick.json,
-                side by side with one core each -> <out>/train/<model>, output in <out>/train/<model>.log
-                (a partial run resumes from its last checkpoint)
-    3. eval     both models under distractors paper -> <out>/<model>/table1.json (with frames for the
-                figures), and none / strong -> <out>/<model>-<distractors>/table1.json; lerobot-tairnn-eval
-                runs side by side, one per core, output in <eval dir>/eval.log
+       + eval   side by side with one core each -> <out>/train/<model>, output in <out>/train/<model>.log
+                (a partial run resumes from its last checkpoint); then both models under distractors
+                paper -> <out>/<model>/table1.json (with frames for the figures), and none / strong ->
+                <out>/<model>-<distractors>/table1.json, lerobot-tairnn-eval side by side, one per core,
+                output in <eval dir>/eval.log. A model's evaluations start as soon as its own training has
+                finished, on the core it freed, while the other model still trains.
     4. figures  Figs. 5-8 and rollout videos -> <out>/figures/
     5. report   <out>/report.md: Table I beside the paper's numbers, success rates, figures, the
                 disturbance comparison, the machine, the date and the wall time of every stage.
@@ -40,6 +41,7 @@ from lerobot_tairnn.training_jobs import (
     checkpoint_path,
     child_env,
     console_script,
+    run_side_by_side,
     run_training_jobs,
 )
 from lerobot_tairnn.trial_stats import AREAS, PAPER_TABLE1
@@ -160,6 +162,22 @@ def evaluate_models(jobs: Sequence[EvalJob], force: bool = False) -> str:
     """Run every evaluation not already done, side by side (see `evaluation_jobs`); "ran" or "reused"."""
     status = run_evaluation_jobs(jobs, force)
     return "ran" if "ran" in status.values() else "reused"
+
+
+def train_and_evaluate(
+    train_jobs: Sequence[TrainJob], eval_jobs: Sequence[EvalJob], force: bool = False
+) -> str:
+    """Train every job and evaluate the checkpoints, side by side: the evaluations of a model whose training
+    has finished start on the cores it freed while the other model still trains (see `run_side_by_side`); an
+    evaluation of a checkpoint no job trains starts at once. "ran" or "reused"."""
+    trained_by = {checkpoint_path(job.train_dir): i for i, job in enumerate(train_jobs)}
+    after = {
+        len(train_jobs) + i: trained_by[Path(job.checkpoint)]
+        for i, job in enumerate(eval_jobs)
+        if Path(job.checkpoint) in trained_by
+    }
+    status = run_side_by_side([*train_jobs, *eval_jobs], force, after=after)
+    return "ran" if "ran" in status else "reused"
 
 
 def eval_dir_name(model: str, distractors: str) -> str:
@@ -469,7 +487,6 @@ def run_demo(
         )
         for m in MODELS
     ]
-    timer.run(f"train {' + '.join(MODELS)}", lambda: train_models(jobs, force))
     levels = ("paper", *[lv for lv in levels if lv != "paper"])
     eval_jobs = [
         EvalJob(
@@ -485,7 +502,10 @@ def run_demo(
         for level in levels
         for model in MODELS
     ]
-    timer.run(f"eval {' + '.join(MODELS)} ({', '.join(levels)})", lambda: evaluate_models(eval_jobs, force))
+    timer.run(
+        f"train {' + '.join(MODELS)}, eval ({', '.join(levels)})",
+        lambda: train_and_evaluate(jobs, eval_jobs, force),
+    )
     timer.run("figures", lambda: draw_figures(output_dir, force))
     settings = {
         "trials_per_area": trials_per_area,

@@ -67,6 +67,9 @@ def evaluation_complete(
 class EvalJob:
     """One lerobot-tairnn-eval run: the checkpoint at `checkpoint` under `distractors`, into `eval_dir`."""
 
+    label = "evaluation"  # how `run_side_by_side` names the run and counts its progress
+    unit = "trial"
+
     checkpoint: Path
     eval_dir: Path
     distractors: str
@@ -125,4 +128,4 @@ def run_evaluation_jobs(jobs: Sequence[EvalJob], force: bool = False, parallel: 
     Returns {job name: "ran" | "reused"}. Raises when a run fails, after the others have finished, naming
     the log that holds its output; finished evaluations stay.
     """
-    return run_side_by_side(jobs, force, parallel, "evaluation", "trial")
+    return dict(zip((job.name for job in jobs), run_side_by_side(jobs, force, parallel), strict=True))

@@ -203,6 +203,9 @@ class TrainJob:
     """One lerobot-train run: `model` trained on the dataset at `data_root` into `train_dir`, for `steps`
     optimiser steps with training seed `seed` (None: what the config sets)."""
 
+    label = "training"  # how `run_side_by_side` names the run and counts its progress
+    unit = "step"
+
     model: str
     data_root: Path
     train_dir: Path
@@ -317,49 +320,92 @@ def log_tail(log_path: Path, lines: int = 15) -> str:
 
 
 def run_side_by_side(
-    jobs: Sequence[Any], force: bool, parallel: int | None, label: str, unit: str
-) -> dict[str, str]:
-    """Run the command each job still needs, up to `parallel` at once (default: as many as there are jobs and
-    cores), each with an equal share of the cores, its output in `job.log_path` and a progress bar read from
-    that log, labelled `label` ("training", "evaluation") and counted in `unit` ("step", "trial").
+    jobs: Sequence[Any], force: bool, parallel: int | None = None, after: dict[int, int] | None = None
+) -> list[str]:
+    """Run the command each job still needs, as many at once as the cores allow (at most `parallel`), each
+    with its output in `job.log_path` and a progress bar read from that log, labelled `job.label`
+    ("training", "evaluation") and counted in `job.unit` ("step", "trial").
 
-    A job needs `name`, `log_path`, `command(force)` (None when there is nothing to do) and `finished()`.
-    Returns {job name: "ran" | "reused"}. Raises when a run fails (a non-zero exit, or not `finished()`
-    afterwards), once every other job has finished, naming the log that holds its output; an interrupt stops
-    the running commands.
+    The runs of one label share the cores equally (two training runs on 2 cores: one thread each; a lone
+    run: both). `after` maps the index of a job in `jobs` to the index of the job it waits for (an evaluation
+    waits for the training of its checkpoint): its command is asked for only once that job has finished, and
+    it starts as soon as cores are free, so one model's evaluations run while the other model still trains.
+
+    A job needs `name`, `label`, `unit`, `log_path`, `command(force)` (None when there is nothing to do) and
+    `finished()`. Returns "ran" or "reused" for each job, in order. Raises when a run fails (a non-zero exit,
+    or not `finished()` afterwards), once every other run has finished, naming the log that holds its
+    output; a job waiting for a failed one does not run. An interrupt stops the running commands.
     """
-    pending = [(job, cmd) for job in jobs if (cmd := job.command(force)) is not None]
-    status = {job.name: "reused" for job in jobs}
-    if not pending:
+    after = after or {}
+    status = ["reused"] * len(jobs)
+    done: set[int] = set()  # jobs finished (reused or run), which others may wait for
+    queue: list[tuple[int, list[str]]] = []
+    waiting = [i for i in range(len(jobs)) if i in after]
+    for i, job in enumerate(jobs):
+        if i not in after:
+            if (cmd := job.command(force)) is None:
+                done.add(i)
+            else:
+                queue.append((i, cmd))
+    if not queue and not waiting:
         return status
-    parallel = max(1, min(parallel or cores(), len(pending)))
-    threads = max(1, cores() // parallel)
-    env = child_env(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
-    log.info("%s: %d run(s), %d at a time with %d thread(s) each", label, len(pending), parallel, threads)
-    queue, running, failed = list(pending), [], []
-    bars: dict[str, tqdm] = {}
+    total = cores()
+    limit = max(1, parallel or total)
+    threads = {}  # per label: an equal share of the cores among that label's runs
+    for label in {job.label for job in jobs}:
+        count = sum(jobs[i].label == label for i in [*(i for i, _ in queue), *waiting])
+        threads[label] = max(1, total // max(1, min(limit, total, count)))
+    log.info("%s", "; ".join(f"{label}: {n} thread(s) per run" for label, n in sorted(threads.items())))
+    running: list[tuple[int, list[str], subprocess.Popen]] = []
+    failed: list[int] = []
+    skipped: list[int] = []  # waited for a job that failed
+    bars: dict[int, tqdm] = {}
     try:
-        while queue or running:
-            while queue and len(running) < parallel:
-                job, cmd = queue.pop(0)
+        while queue or running or waiting:
+            for i in list(waiting):
+                if after[i] in done:
+                    waiting.remove(i)
+                    if (cmd := jobs[i].command(force)) is None:
+                        done.add(i)
+                    else:
+                        queue.append((i, cmd))
+                elif after[i] in failed or after[i] in skipped:
+                    waiting.remove(i)
+                    skipped.append(i)
+                    log.error("%s %s not run: %s failed", jobs[i].label, jobs[i].name, jobs[after[i]].name)
+            busy = sum(threads[jobs[i].label] for i, _, _ in running)
+            for i, cmd in list(queue):
+                job = jobs[i]
+                if len(running) >= limit or (running and busy + threads[job.label] > total):
+                    continue
+                queue.remove((i, cmd))
+                busy += threads[job.label]
+                n = str(threads[job.label])
                 log.info("$ %s  > %s", " ".join(cmd), job.log_path)
                 resume = "--resume=true" in cmd  # a resumed run continues its log; a new run starts one
                 with open(job.log_path, "ab" if resume else "wb") as out:
-                    process = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
-                running.append((job, cmd, process))
-                bars[job.name] = tqdm(desc=f"{label} {job.name}", unit=unit, position=len(bars), leave=True)
+                    process = subprocess.Popen(
+                        cmd,
+                        env=child_env(OMP_NUM_THREADS=n, MKL_NUM_THREADS=n),
+                        stdout=out,
+                        stderr=subprocess.STDOUT,
+                    )
+                running.append((i, cmd, process))
+                bars[i] = tqdm(desc=f"{job.label} {job.name}", unit=job.unit, position=len(bars), leave=True)
+            if not running:
+                continue  # only jobs waiting for a failed one were left, and were dropped above
             time.sleep(2.0)
-            for job, cmd, process in list(running):
+            for i, cmd, process in list(running):
+                job = jobs[i]
                 progress = read_progress(job.log_path)
                 if progress is not None:
-                    bar = bars[job.name]
-                    bar.total = progress[1]
-                    bar.update(progress[0] - bar.n)
+                    bars[i].total = progress[1]
+                    bars[i].update(progress[0] - bars[i].n)
                 if process.poll() is None:
                     continue
-                running.remove((job, cmd, process))
+                running.remove((i, cmd, process))
                 if process.returncode != 0 or not job.finished():
-                    failed.append(job)
+                    failed.append(i)
                     log.error(
                         "%s for %s failed (exit %s); its output is in %s:\n%s",
                         Path(cmd[0]).name,
@@ -369,7 +415,8 @@ def run_side_by_side(
                         log_tail(job.log_path),
                     )
                 else:
-                    status[job.name] = "ran"
+                    status[i] = "ran"
+                    done.add(i)
     finally:
         # Interrupted: stop the children (a training run's checkpoints stay for a resume).
         for _, _, process in running:
@@ -377,10 +424,19 @@ def run_side_by_side(
         for bar in bars.values():
             bar.close()
     if failed:
-        raise RuntimeError(
+        labels = list(dict.fromkeys(jobs[i].label for i in sorted(failed)))
+        message = "; ".join(
             f"{label} failed for "
-            + ", ".join(f"{job.name} (see {job.log_path})" for job in jobs if job in failed)
+            + ", ".join(
+                f"{jobs[i].name} (see {jobs[i].log_path})" for i in sorted(failed) if jobs[i].label == label
+            )
+            for label in labels
         )
+        if skipped:
+            message += "; not run, since what they wait for failed: " + ", ".join(
+                f"{jobs[i].label} {jobs[i].name}" for i in sorted(skipped)
+            )
+        raise RuntimeError(message)
     return status
 
 
@@ -390,4 +446,4 @@ def run_training_jobs(jobs: Sequence[TrainJob], force: bool = False, parallel: i
     Returns {job name: "ran" | "reused"} (the name is the model, with the seed when the job sets one). Raises
     when a run fails, after the others have finished, naming the log that holds its output.
     """
-    return run_side_by_side(jobs, force, parallel, "training", "step")
+    return dict(zip((job.name for job in jobs), run_side_by_side(jobs, force, parallel), strict=True))

@@ -3,16 +3,20 @@ test_demo.py)."""
 
 import json
 import shutil
+import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 from gym_forceps.hashes import code_sha256, constants_sha256, scene_sha256
 
+from lerobot_tairnn import training_jobs
 from lerobot_tairnn.training_jobs import (
     TrainJob,
     dataset_fingerprint,
     read_progress,
     resolved_train_config,
+    run_side_by_side,
     run_training_jobs,
     trained_on_path,
 )
@@ -53,6 +57,66 @@ def test_a_failed_run_raises_naming_its_log_and_the_other_run_finishes(tmp_path)
     for job in jobs:
         assert job.log_path.stat().st_size > 0  # each run's output was kept for the user
     assert b"an earlier run" not in jobs[0].log_path.read_bytes()  # a new run starts a new log
+
+
+@dataclass
+class TimedJob:
+    """A job for `run_side_by_side` that sleeps, then writes when it started and ended (or fails)."""
+
+    name: str
+    label: str
+    folder: Path
+    seconds: float = 0.0
+    fails: bool = False
+    unit = "step"
+    asked = False
+
+    @property
+    def log_path(self) -> Path:
+        return self.folder / f"{self.name}.log"
+
+    def times(self) -> list[float]:
+        return json.loads((self.folder / f"{self.name}.json").read_text())
+
+    def finished(self) -> bool:
+        return (self.folder / f"{self.name}.json").is_file()
+
+    def command(self, force: bool = False) -> list[str]:
+        self.asked = True
+        code = (
+            f"import json, sys, time; start = time.time(); time.sleep({self.seconds}); "
+            f"sys.exit(1) if {self.fails} else open({str(self.folder / self.name)!r} + '.json', 'w').write("
+            "json.dumps([start, time.time()]))"
+        )
+        return [sys.executable, "-c", code]
+
+
+def test_an_evaluation_starts_when_its_training_ends_while_the_other_training_goes_on(tmp_path, monkeypatch):
+    monkeypatch.setattr(training_jobs, "cores", lambda: 2)
+    short, long_ = TimedJob("short", "training", tmp_path, 0.5), TimedJob("long", "training", tmp_path, 5.0)
+    evaluations = [TimedJob(f"eval{i}", "evaluation", tmp_path, 0.5) for i in range(2)]
+    status = run_side_by_side([short, long_, *evaluations], False, after={2: 0, 3: 1})
+    assert status == ["ran"] * 4
+    first, second = (job.times() for job in evaluations)
+    assert short.times()[1] <= first[0] < long_.times()[1]  # on the core the short run freed
+    assert second[0] >= long_.times()[1]  # waited for its own training
+
+
+def test_a_job_waiting_for_a_failed_run_is_not_run_and_is_named(tmp_path, monkeypatch):
+    monkeypatch.setattr(training_jobs, "cores", lambda: 2)
+    jobs = [
+        TimedJob("bad", "training", tmp_path, fails=True),
+        TimedJob("good", "training", tmp_path),
+        TimedJob("eval_bad", "evaluation", tmp_path),
+        TimedJob("eval_good", "evaluation", tmp_path),
+    ]
+    with pytest.raises(
+        RuntimeError,
+        match=r"training failed for bad \(see .*bad\.log\); not run, since what they wait for failed: "
+        r"evaluation eval_bad$",
+    ):
+        run_side_by_side(jobs, False, after={2: 0, 3: 1})
+    assert not jobs[2].asked and jobs[3].finished()  # the other model's evaluation still ran
 
 
 def fake_finished_run(train_dir: Path, train_config: dict) -> None:
