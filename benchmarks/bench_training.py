@@ -137,6 +137,11 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="fewer repeats")
     parser.add_argument("--latency-only", action="store_true", help="only the select_action rows")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (default: PyTorch's choice)")
+    parser.add_argument(
+        "--emulated-bf16",
+        action="store_true",
+        help="also time the 'bf16 amp' rows on a CPU without bfloat16 instructions (slow: 3-14x fp32)",
+    )
     args = parser.parse_args()
     repeats = 2 if args.quick else 4
     if args.threads > 0:
@@ -149,12 +154,22 @@ def main() -> None:
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     peak = matmul_peak_gflops()
     print(f"fp32 matmul peak: {peak:.1f} GFLOP/s (again before every row below: 'peak')")
-    print(f"bf16 matmul peak: {matmul_peak_gflops(dtype=torch.bfloat16):.1f} GFLOP/s")
+    precisions = (False, True)
+    if cpu_has_native_bf16() or args.emulated_bf16:
+        # Emulated on an AVX2-only CPU: 0.3 GFLOP/s, about a minute per 2048^3 matmul.
+        print(f"bf16 matmul peak: {matmul_peak_gflops(dtype=torch.bfloat16):.1f} GFLOP/s")
     if not cpu_has_native_bf16():
         print(
-            "This CPU has no bfloat16 instructions: the 'bf16 amp' rows are emulated, and the policies' configs"
+            "This CPU has no bfloat16 instructions: the policies' configs switch --policy.use_amp off here,"
         )
-        print("switch --policy.use_amp off here, so lerobot-train trains in fp32.")
+        if args.emulated_bf16:
+            print("so lerobot-train trains in fp32; the 'bf16 amp' rows below are emulated.")
+        else:
+            # Emulated, the bf16 rows train at 12 frames/s on an AVX2-only CPU (fp32: 170).
+            print(
+                "so lerobot-train trains in fp32; the 'bf16 amp' rows are left out (--emulated-bf16 adds them)."
+            )
+            precisions = (False,)
     print()
 
     presets = {
@@ -171,7 +186,7 @@ def main() -> None:
     for label, preset in presets.items():
         for name in ("sarnn", "tairnn"):
             for chunk in preset["chunks"]:
-                for amp in (False, True):
+                for amp in precisions:
                     policy = make_policy(
                         name,
                         encoder_strides=preset["encoder_strides"],
