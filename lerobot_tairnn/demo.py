@@ -16,7 +16,7 @@ Stages (each is reused when its output is already complete, unless --force):
     5. report   <out>/report.md: Table I beside the paper's numbers, success rates, figures, the
                 disturbance comparison, the machine, the date and the wall time of every stage.
 
-The library functions here (`record_dataset`, `train_models`, `evaluate_models`, ...) are shared with
+The library functions here (`record_dataset`, `train_and_evaluate`, `evaluate_models`, ...) are shared with
 `lerobot_tairnn.study`.
 """
 
@@ -42,7 +42,6 @@ from lerobot_tairnn.training_jobs import (
     child_env,
     console_script,
     run_side_by_side,
-    run_training_jobs,
 )
 from lerobot_tairnn.trial_stats import AREAS, PAPER_TABLE1
 
@@ -147,12 +146,6 @@ def record_dataset(
 def train_config_path(model: str, config_dir: Path | None = None) -> Path:
     """`configs/train_<model>_quick.json` (or the same name under `config_dir`)."""
     return Path(config_dir or CONFIG_DIR) / f"train_{model}_quick.json"
-
-
-def train_models(jobs: Sequence[TrainJob], force: bool = False) -> str:
-    """Train every job with the stock lerobot-train, side by side (see `training_jobs`); "ran" or "reused"."""
-    status = run_training_jobs(jobs, force)
-    return "ran" if "ran" in status.values() else "reused"
 
 
 # ------------------------------------------------------------------------------------------ evaluation

@@ -6,7 +6,7 @@
 For each demonstration count N, records N expert episodes (distractors `paper`, the same seed base, so the
 smaller datasets are prefixes of the larger ones), trains each model once on them with the quick configs
 (for more steps the more demonstrations there are: `training_steps`, `--steps_growth`), and evaluates it
-under distractors none / paper / strong:
+under distractors none / paper / strong, each run's evaluations starting as soon as it has trained:
 
     <out>/data/forceps<N>/                           the datasets
     <out>/train/<model>-<N>demos/                    the training runs
@@ -418,8 +418,6 @@ def run_study(
             for m, s in runs
             if not (reuse_demo and s is None)
         ]
-        if jobs:
-            timer.run(f"train {n}", lambda jobs=jobs: demo.train_models(jobs, force))
         evaluations = []  # (row, job) in the report's order
         for lv in levels:
             for m, s in runs:
@@ -439,7 +437,12 @@ def run_study(
                 job = EvalJob(checkpoint, eval_dir, lv, trials_per_area, seed, steps, batch_size=batch_size)
                 evaluations.append((row, job))
         eval_jobs = [job for _, job in evaluations]
-        timer.run(f"eval {n}", lambda js=eval_jobs: demo.evaluate_models(js, force))
+        if jobs:  # each run's evaluations start as soon as it has trained, beside the runs still training
+            timer.run(
+                f"train + eval {n}", lambda ts=jobs, es=eval_jobs: demo.train_and_evaluate(ts, es, force)
+            )
+        else:
+            timer.run(f"eval {n}", lambda es=eval_jobs: demo.evaluate_models(es, force))
         rows += [{**row, "table": demo.load_json(job.eval_dir / "table1.json")} for row, job in evaluations]
     settings = {"trials_per_area": trials_per_area, "seed": seed, "steps": steps, "train_steps": train_steps}
     report = write_study_report(output_dir, rows, timer, settings)
