@@ -16,7 +16,7 @@ Stages (each is reused when its output is already complete, unless --force):
     5. report   <out>/report.md: Table I beside the paper's numbers, success rates, figures, the
                 disturbance comparison, the machine, the date and the wall time of every stage.
 
-The library functions here (`record_dataset`, `train_and_evaluate`, `evaluate_models`, ...) are shared with
+The library functions here (`record_dataset`, `train_and_evaluate`, `load_json`, ...) are shared with
 `lerobot_tairnn.study`.
 """
 
@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_tairnn import trial_stats
-from lerobot_tairnn.evaluation_jobs import EvalJob, run_evaluation_jobs
+from lerobot_tairnn.evaluation_jobs import EvalJob
 from lerobot_tairnn.record import simulation_mismatch
 from lerobot_tairnn.training_jobs import (
     TrainJob,
@@ -148,13 +148,7 @@ def train_config_path(model: str, config_dir: Path | None = None) -> Path:
     return Path(config_dir or CONFIG_DIR) / f"train_{model}_quick.json"
 
 
-# ------------------------------------------------------------------------------------------ evaluation
-
-
-def evaluate_models(jobs: Sequence[EvalJob], force: bool = False) -> str:
-    """Run every evaluation not already done, side by side (see `evaluation_jobs`); "ran" or "reused"."""
-    status = run_evaluation_jobs(jobs, force)
-    return "ran" if "ran" in status.values() else "reused"
+# ------------------------------------------------------------------------------ training + evaluation
 
 
 def train_and_evaluate(

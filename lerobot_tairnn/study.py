@@ -437,12 +437,11 @@ def run_study(
                 job = EvalJob(checkpoint, eval_dir, lv, trials_per_area, seed, steps, batch_size=batch_size)
                 evaluations.append((row, job))
         eval_jobs = [job for _, job in evaluations]
-        if jobs:  # each run's evaluations start as soon as it has trained, beside the runs still training
-            timer.run(
-                f"train + eval {n}", lambda ts=jobs, es=eval_jobs: demo.train_and_evaluate(ts, es, force)
-            )
-        else:
-            timer.run(f"eval {n}", lambda es=eval_jobs: demo.evaluate_models(es, force))
+        # Each run's evaluations start as soon as it has trained, beside the runs still training.
+        timer.run(
+            f"train + eval {n}" if jobs else f"eval {n}",
+            lambda ts=jobs, es=eval_jobs: demo.train_and_evaluate(ts, es, force),
+        )
         rows += [{**row, "table": demo.load_json(job.eval_dir / "table1.json")} for row, job in evaluations]
     settings = {"trials_per_area": trials_per_area, "seed": seed, "steps": steps, "train_steps": train_steps}
     report = write_study_report(output_dir, rows, timer, settings)

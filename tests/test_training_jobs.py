@@ -298,7 +298,6 @@ def test_the_study_gives_each_model_the_same_steps_growing_with_the_data(tmp_pat
     jobs, captured = [], {}
     monkeypatch.setattr(demo, "record_dataset", lambda *args: "ran")
     monkeypatch.setattr(demo, "train_and_evaluate", lambda ts, es, force: jobs.extend(ts) or "ran")
-    monkeypatch.setattr(demo, "evaluate_models", lambda *args, **kwargs: "ran")
     monkeypatch.setattr(demo, "load_json", lambda path: {})
     monkeypatch.setattr(
         study, "write_study_report", lambda out, rows, timer, settings: captured.update(settings) or out
@@ -344,7 +343,6 @@ def fake_study(tmp_path, monkeypatch, reuse_demo: bool, **kwargs) -> tuple[list,
     monkeypatch.setattr(
         demo, "train_and_evaluate", lambda ts, es, force: jobs.extend(ts) or evaluate(es, force)
     )
-    monkeypatch.setattr(demo, "evaluate_models", evaluate)
     monkeypatch.setattr(demo, "load_json", lambda path: {})
     monkeypatch.setattr(study, "demo_run_reusable", lambda *args: reuse_demo)
     monkeypatch.setattr(study, "adopt_demo_evaluation", lambda *args: False)
