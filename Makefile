@@ -29,9 +29,7 @@ $(STAMP): pyproject.toml
 	UV_CACHE_DIR=$(VENV)/.uv-cache UV_NATIVE_TLS=1 $(VENV)/bin/uv pip install --python $(PY) --quiet --compile-bytecode -e '.[dev]' \
 		|| { echo "uv failed; installing with pip"; PIP_NO_CACHE_DIR=1 $(PY) -m pip install --quiet -e '.[dev]'; }
 	rm -rf $(VENV)/.uv-cache
-	@# torchcodec (pulled in by lerobot) needs system FFmpeg libraries this image lacks; without it LeRobot
-	@# decodes video with PyAV after one warning, instead of a long traceback on every dataset load.
-	$(PY) -m pip uninstall --quiet --yes torchcodec
+	@bash scripts/check_video_decoder.sh $(PY)
 	@touch $(STAMP)
 
 setup: $(STAMP)

@@ -20,7 +20,7 @@ Checkpointing costs one data parquet, one episodes parquet (and one mp4) per epi
 record in 17-23 s with video (22 s with PNG) on 2 shared CPU cores, plus ~8 s of imports.
 
 Image storage, measured with benchmarks/bench_image_storage.py (3 episodes, 64x64, 2 shared CPU cores,
-PyAV decoding because torchcodec cannot load here, num_workers=0, random windows):
+PyAV decoding, num_workers=0, random windows; measured before the Makefile installed FFmpeg for torchcodec):
 
     storage         size     150-offset windows           16-offset windows
     PNG in parquet  1.58 MB  10.2 samples/s (1525 fr/s)   55.7 samples/s ( 892 fr/s)

@@ -115,6 +115,25 @@ def test_dataset_layout(recorded):
     assert not (root / CHECKPOINT_DIR).exists() and not (root / "images").exists()
 
 
+def test_torchcodec_and_pyav_decode_the_same_frames(recorded):
+    """Runs train identically whichever decoder LeRobot picks (torchcodec where FFmpeg is installed)."""
+    from lerobot.utils.import_utils import get_safe_default_video_backend
+
+    if get_safe_default_video_backend() != "torchcodec":
+        pytest.skip("torchcodec cannot load here (scripts/check_video_decoder.sh)")
+    root, _ = recorded
+    offsets = [i / 18 for i in range(-5, 2)]  # a window that starts before the episode: padded frames
+    windows = {
+        backend: LeRobotDataset(
+            REPO_ID, root=root, video_backend=backend, delta_timestamps={"observation.image": offsets}
+        )
+        for backend in ("pyav", "torchcodec")
+    }
+    for idx in range(len(windows["pyav"])):
+        a, b = (windows[backend][idx]["observation.image"] for backend in ("pyav", "torchcodec"))
+        assert a.shape == (len(offsets), 3, 64, 64) and a.equal(b), f"frame window {idx} differs"
+
+
 def test_action_is_the_commanded_next_pose(recorded):
     ds = LeRobotDataset(REPO_ID, root=recorded[0])
     for episode in trajectories(ds).values():
