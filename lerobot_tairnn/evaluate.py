@@ -47,7 +47,6 @@ from lerobot_tairnn import trial_stats  # noqa: E402
 from lerobot_tairnn.trial_stats import AREAS  # noqa: E402
 
 GYM_ID = "gym_forceps/ForcepsApproach-v0"
-TASK_DESCRIPTION = "approach the sphere with the forceps"
 DISTRACTOR_LEVELS = ("none", "paper", "strong")
 
 
@@ -381,7 +380,7 @@ def run_batch(
         for i in frames:
             frames[i].append(batch_obs["pixels"][i].copy())
         batch = preprocess_observation(batch_obs)
-        batch["task"] = [TASK_DESCRIPTION] * n
+        batch["task"] = [env.unwrapped.task_description for env in envs]
         batch = env_preprocessor(batch)
         batch = preprocessor(batch)
         with torch.inference_mode(), torch.autocast(device_type=device_type, enabled=use_amp):

@@ -40,6 +40,7 @@ from pathlib import Path
 
 import draccus
 import numpy as np
+from gym_forceps.tasks import TASK_DESCRIPTIONS
 from tqdm import tqdm
 
 from lerobot_tairnn.camera_info import read_camera_info, write_camera_info
@@ -47,7 +48,7 @@ from lerobot_tairnn.camera_info import read_camera_info, write_camera_info
 logger = logging.getLogger(__name__)
 
 ROBOT_TYPE = "forceps_sim"
-TASK_DESCRIPTION = "Approach the sphere with the forceps, grasp it, and place it at the target."
+TASK_DESCRIPTION = TASK_DESCRIPTIONS["pick_place"]
 POSE_NAMES = ["x", "y", "z", "qw", "qx", "qy", "qz"]
 POSE_DIM = len(POSE_NAMES)
 # Copy of meta/info.json as of the last complete episode: LeRobot writes info.json in place (not atomically),

@@ -239,6 +239,9 @@ def test_vector_envs(vector):
         venv = gym.vector.AsyncVectorEnv(fns, context="forkserver")
     obs, info = venv.reset(seed=[0, 1], options={"lerobot_new_rollout": True})
     assert obs["pixels"].shape == (2, 64, 64, 3)
+    # LeRobot's rollout asks for these every step; a missing one would end every AsyncVectorEnv worker.
+    assert venv.call("task_description") == ("Approach the sphere with the forceps.",) * 2
+    assert venv.call("task") == ("approach",) * 2
     action = obs["agent_pos"].copy()
     for _ in range(3):
         obs, reward, terminated, truncated, info = venv.step(action)

@@ -46,7 +46,6 @@ def trained(request, small_dataset, tmp_path_factory):
             "--env_eval_freq=4",
             "--eval.n_episodes=2",
             "--eval.batch_size=2",
-            "--eval.use_async_envs=false",
         ]
     )
     return request.param, out, log
@@ -76,7 +75,6 @@ def test_lerobot_eval_runs_the_checkpoint(trained, tmp_path):
             "--env.task=ForcepsApproach-v0",
             "--eval.n_episodes=2",
             "--eval.batch_size=2",
-            "--eval.use_async_envs=false",
             "--policy.device=cpu",
             f"--output_dir={tmp_path}",
         ]

@@ -31,6 +31,9 @@ class ForcepsEnv(gym.Env):
 
     Frames: the robot base frame is the MuJoCo world frame (metres, z up, mat surface at z = 0).
 
+    `task` ("approach" or "pick_place") and `task_description`, the task in words, are attributes, which
+    LeRobot's rollouts read from every env of their vector env.
+
     Observation: {"pixels": (H, W, 3) uint8 endoscope image, "agent_pos": float32 (7,) tool-tip position
     (m) and tool orientation quaternion (w, x, y, z), w >= 0}.
 
@@ -75,6 +78,9 @@ class ForcepsEnv(gym.Env):
         if render_mode != "rgb_array":
             raise ValueError(f"render_mode must be 'rgb_array', got {render_mode!r}")
         self.task, self.action_dim, self.render_mode = task, action_dim, render_mode
+        # LeRobot's rollout asks every env of its vector env for this; in an AsyncVectorEnv a missing
+        # attribute ends the worker, and the rollout with it.
+        self.task_description = tasks.TASK_DESCRIPTIONS[task]
         self.obs_height, self.obs_width, self.fps = int(obs_height), int(obs_width), float(fps)
         self.metadata = {**self.metadata, "render_fps": round(fps)}
 

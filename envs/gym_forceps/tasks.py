@@ -7,6 +7,11 @@ from gym_forceps import constants as C
 from gym_forceps.geometry import axis_angle_quat, canonical_quat, mat_to_quat, quat_mul, unproject_to_plane
 
 TASKS = ("approach", "pick_place")
+# In words, as LeRobot's rollouts pass them to a policy (`observation["task"]`) and the recorder stores them.
+TASK_DESCRIPTIONS = {
+    "approach": "Approach the sphere with the forceps.",
+    "pick_place": "Approach the sphere with the forceps, grasp it, and place it at the target.",
+}
 DISTRACTOR_LEVELS = ("none", "paper", "strong")
 
 
