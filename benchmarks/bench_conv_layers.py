@@ -1,7 +1,7 @@
 """How fast can this CPU run the convolutions of a training step at all? Each convolution of SARNN, timed alone.
 
-    python benchmarks/bench_conv_layers.py            # the reference SARNN shapes, about 2 minutes on 2 cores
-    python benchmarks/bench_conv_layers.py --quick    # the quick preset's shapes instead
+    python benchmarks/bench_conv_layers.py            # the reference SARNN shapes, about 35 s on 2 cores
+    python benchmarks/bench_conv_layers.py --quick    # the quick preset's shapes instead, about 25 s
 
 bench_training.py measures whole optimiser steps against the fp32 matmul peak. This one takes every
 convolution of the same step apart (forward, gradient of the input, gradient of the weight and bias, each by
