@@ -270,6 +270,30 @@ def test_processors_normalise_with_the_dataset_stats(name):
     assert torch.allclose(post(torch.zeros(1, 7)), torch.zeros(1, 7))
 
 
+def test_query_position_weights_get_their_own_learning_rate():
+    policy = make("tairnn", optimizer_lr_query_position=0.02, sequence_length=6, scheduler_warmup_steps=10)
+    config = policy.config
+    ratio = 0.02 / config.optimizer_lr
+    optimizer = config.get_optimizer_preset().build(policy.get_optim_params())
+    scheduler = config.get_scheduler_preset().build(optimizer, num_training_steps=100)
+    scheduler.step()  # out of the warm-up's first step, whose learning rates are 0
+    attention = policy.model.attention
+    before = {name: p.detach().clone() for name, p in policy.named_parameters()}
+    loss, _ = policy.forward(training_batch(policy, leading_pad=(0, 0, 2)))
+    loss.backward()
+    optimizer.step()
+    # Adam's first step moves every weight with a gradient by about its group's learning rate (less where the
+    # gradient is not far above Adam's eps; float32 rounds the bias, of order 10, to about 1 %).
+    moved = {name: (p.detach() - before[name]).abs().max().item() for name, p in policy.named_parameters()}
+    lr = optimizer.param_groups[0]["lr"]
+    assert lr > 0
+    assert moved["model.attention.query_bias"] == pytest.approx(lr, rel=0.05)
+    assert moved["model.attention.query_weight"] == pytest.approx(ratio * lr, rel=0.05)
+    assert sum(p is attention.query_weight for g in optimizer.param_groups for p in g["params"]) == 1
+    with pytest.raises(ValueError, match="optimizer_lr_query_position must be positive"):
+        make("tairnn", optimizer_lr_query_position=0.0)
+
+
 def test_missing_camera_pose_names_the_fix():
     with pytest.raises(ValueError, match="--policy.camera_pose"):
         make("tairnn", camera_pose=None)

@@ -127,3 +127,42 @@ def test_query_spread_script_reads_a_tairnn_checkpoint(trained, small_dataset):
     assert len(position_part) == len(bias_part) == 6
     # Four training steps leave the default initialisation's imbalance in place.
     assert max(position_part) < min(bias_part)
+
+
+def test_query_gradients_script_trains_only_the_chosen_query_part(trained, small_dataset):
+    name, out, _ = trained
+    _, root = small_dataset
+    script = Path(__file__).parents[1] / "scripts" / "tairnn_query_gradients.py"
+    checkpoint = out / "checkpoints" / "last" / "pretrained_model"
+    cmd = [
+        sys.executable,
+        str(script),
+        f"--policy.path={checkpoint}",
+        f"--dataset.root={root}",
+        "--batch_size=2",
+        "--train_batches=2",
+        "--held_batches=1",
+        "--steps=3",
+        "--lr=0.05",
+    ]
+    proc = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=300)
+    if name == "sarnn":
+        assert proc.returncode != 0 and "only TAIRNN's queries read the state" in proc.stderr
+        return
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "consistency of pure noise: about 0.71" in proc.stdout
+    rows = {}
+    for line in proc.stdout.splitlines():
+        for arm in ("checkpoint", "position weights", "query bias", "all parameters"):
+            if line.strip().startswith(arm) and "|gradient|" not in line:
+                rows[arm] = line.strip()[len(arm) :].split()
+    assert set(rows) == {"checkpoint", "position weights", "query bias", "all parameters"}
+    # Columns: 4 loss terms, position part range, bias part range (and the arm's time).
+    losses = {arm: [float(v) for v in row[:4]] for arm, row in rows.items()}
+    assert all(v == v and v >= 0 for row in losses.values() for v in row)
+    position_part = {arm: row[4] for arm, row in rows.items()}
+    bias_part = {arm: row[5] for arm, row in rows.items()}
+    # Each query arm moves its own part of the logits and leaves the other one as the checkpoint had it.
+    assert bias_part["position weights"] == bias_part["checkpoint"]
+    assert position_part["position weights"] != position_part["checkpoint"]
+    assert position_part["query bias"] == position_part["checkpoint"]

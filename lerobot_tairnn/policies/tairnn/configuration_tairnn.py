@@ -33,6 +33,10 @@ class TAIRNNConfig(PredictiveRNNConfig):
             end-effector position, for a scaled camera-frame offset of length 1 (the std of the query
             weights). None keeps PyTorch's Xavier scale, about 100 times smaller than the bias part: the
             queries then start, and in our runs stay, blind to where the tool is.
+        optimizer_lr_query_position: learning rate of the query layers' position weights (None: the
+            policy's optimizer_lr, like every other parameter). Adam moves each weight by about its learning
+            rate per step, so weights that start at Xavier's scale can grow only so far in a short run;
+            scripts/tairnn_query_gradients.py measures what the loss asks of them.
         key_layer_norm: layer-normalise the keys as the paper's eq. 1 does. The default, false, keeps each
             token's feature magnitude, so the maps can find salient spots as SARNN's do: in our runs its maps
             locked on static spots on none of the seeds tried (four at 15 demonstrations, two at 45), where
@@ -67,6 +71,7 @@ class TAIRNNConfig(PredictiveRNNConfig):
     position_scale_m: float = 0.05
     query_init_logit_std: float = 10.0
     query_position_init_logit_std: float | None = None
+    optimizer_lr_query_position: float | None = None
     key_layer_norm: bool = False
     key_norm_axes: str = "token"
     point_temperature: float | None = None
@@ -84,6 +89,11 @@ class TAIRNNConfig(PredictiveRNNConfig):
         if self.key_norm_axes not in KEY_NORM_AXES:
             raise ValueError(
                 f"--policy.key_norm_axes must be one of {KEY_NORM_AXES}, got {self.key_norm_axes!r}"
+            )
+        if self.optimizer_lr_query_position is not None and self.optimizer_lr_query_position <= 0:
+            raise ValueError(
+                "--policy.optimizer_lr_query_position must be positive (or None for --policy.optimizer_lr), got "
+                f"{self.optimizer_lr_query_position}"
             )
         if self.position_scale_m <= 0:
             raise ValueError(f"position_scale_m must be positive, got {self.position_scale_m}")

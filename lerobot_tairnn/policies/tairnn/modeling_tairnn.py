@@ -26,6 +26,16 @@ class TAIRNNPolicy(PredictiveRNNPolicy):
         )
         return super().forward(batch)
 
+    def get_optim_params(self):
+        lr = self.config.optimizer_lr_query_position
+        if lr is None:
+            return super().get_optim_params()
+        query_weight = self.model.attention.query_weight
+        return [
+            {"params": [p for p in self.parameters() if p is not query_weight]},
+            {"params": [query_weight], "lr": lr},
+        ]
+
     def make_attention(self, config: TAIRNNConfig, state_scaler: MinMaxScaler, dataset_meta) -> nn.Module:
         if config.camera_pose is None and dataset_meta is not None:
             config.camera_pose = camera_pose_from_dataset(dataset_meta)
