@@ -105,24 +105,31 @@ def test_from_pretrained_matches_a_fresh_load(trained):
     assert actions[0].shape == (1, 7)
 
 
-def test_query_spread_script_reads_a_tairnn_checkpoint(trained, small_dataset):
+def run_query_script(script: str, trained, small_dataset, *args: str) -> str | None:
+    """stdout of scripts/<script> on the trained checkpoint, or None once it has refused a SARNN one."""
     name, out, _ = trained
     _, root = small_dataset
-    script = Path(__file__).parents[1] / "scripts" / "tairnn_query_spread.py"
     checkpoint = out / "checkpoints" / "last" / "pretrained_model"
     cmd = [
         sys.executable,
-        str(script),
+        str(Path(__file__).parents[1] / "scripts" / script),
         f"--policy.path={checkpoint}",
         f"--dataset.root={root}",
-        "--frames=20",
+        *args,
     ]
     proc = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=300)
     if name == "sarnn":
         assert proc.returncode != 0 and "only TAIRNN's queries read the state" in proc.stderr
-        return
+        return None
     assert proc.returncode == 0, proc.stderr[-3000:]
-    rows = [line.split(":")[1].split() for line in proc.stdout.splitlines() if "from the" in line]
+    return proc.stdout
+
+
+def test_query_spread_script_reads_a_tairnn_checkpoint(trained, small_dataset):
+    stdout = run_query_script("tairnn_query_spread.py", trained, small_dataset, "--frames=20")
+    if stdout is None:
+        return
+    rows = [line.split(":")[1].split() for line in stdout.splitlines() if "from the" in line]
     position_part, bias_part = ([float(v) for v in row] for row in rows)
     assert len(position_part) == len(bias_part) == 6
     # Four training steps leave the default initialisation's imbalance in place.
@@ -130,29 +137,21 @@ def test_query_spread_script_reads_a_tairnn_checkpoint(trained, small_dataset):
 
 
 def test_query_gradients_script_trains_only_the_chosen_query_part(trained, small_dataset):
-    name, out, _ = trained
-    _, root = small_dataset
-    script = Path(__file__).parents[1] / "scripts" / "tairnn_query_gradients.py"
-    checkpoint = out / "checkpoints" / "last" / "pretrained_model"
-    cmd = [
-        sys.executable,
-        str(script),
-        f"--policy.path={checkpoint}",
-        f"--dataset.root={root}",
+    stdout = run_query_script(
+        "tairnn_query_gradients.py",
+        trained,
+        small_dataset,
         "--batch_size=2",
         "--train_batches=2",
         "--held_batches=1",
         "--steps=3",
         "--lr=0.05",
-    ]
-    proc = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=300)
-    if name == "sarnn":
-        assert proc.returncode != 0 and "only TAIRNN's queries read the state" in proc.stderr
+    )
+    if stdout is None:
         return
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "consistency of pure noise: about 0.71" in proc.stdout
+    assert "consistency of pure noise: about 0.71" in stdout
     rows = {}
-    for line in proc.stdout.splitlines():
+    for line in stdout.splitlines():
         for arm in ("checkpoint", "position weights", "query bias", "all parameters"):
             if line.strip().startswith(arm) and "|gradient|" not in line:
                 rows[arm] = line.strip()[len(arm) :].split()
