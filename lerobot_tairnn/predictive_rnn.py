@@ -74,6 +74,11 @@ class PredictiveRNNConfig(PreTrainedConfig):
         augmentation: input augmentation during training (see AugmentationConfig).
         input_mixing_ratio: closed-loop input x = r * measured + (1 - r) * previously predicted state
             (1.0: sensors only; the reference often uses 0.8).
+        residual_action: predict the next pose as the measured pose plus a learned step (the action head,
+            started at zero, gives the step in the action's normalised units) instead of the absolute pose
+            straight from the LSTM. The output is the same absolute next pose; what changes is what the
+            network has to produce: a motion rather than a place. The measured pose is the sensor's, before
+            state noise and input mixing, in training and at evaluation alike.
         optimizer_lr: Adam learning rate.
         optimizer_eps: Adam epsilon (the reference uses 1e-7).
         optimizer_weight_decay: Adam weight decay.
@@ -123,6 +128,7 @@ class PredictiveRNNConfig(PreTrainedConfig):
     # Augmentation and closed loop.
     augmentation: AugmentationConfig = field(default_factory=AugmentationConfig)
     input_mixing_ratio: float = 1.0
+    residual_action: bool = False
 
     # Training preset.
     optimizer_lr: float = 1e-3
@@ -224,6 +230,11 @@ class PredictiveRNNConfig(PreTrainedConfig):
             raise ValueError(f"{name} needs an '{ACTION}' output feature (the next tool pose).")
         state_dim = self.robot_state_feature.shape[0]
         action_dim = self.action_feature.shape[0]
+        if self.residual_action and state_dim != action_dim:
+            raise ValueError(
+                f"residual_action adds the predicted step to the measured state, so '{ACTION}' ({action_dim}) "
+                f"and '{OBS_STATE}' ({state_dim}) must have the same width; set --policy.residual_action=false."
+            )
         if self.input_mixing_ratio < 1.0 and state_dim != action_dim:
             raise ValueError(
                 f"input_mixing_ratio < 1 mixes predicted actions into the state, so '{ACTION}' ({action_dim}) "
@@ -294,6 +305,10 @@ class PredictiveRNN(nn.Module):
         self.state_scaler = state_scaler
         for block in (self.image_encoder, self.core, self.action_head, self.point_head, self.decoder):
             xavier_init(block)
+        if config.residual_action:
+            # A zero step first: the policy starts by holding the measured pose, not at a random offset from it.
+            nn.init.zeros_(self.action_head.weight)
+            nn.init.zeros_(self.action_head.bias)
 
     def end_effector_position(self, state: Tensor) -> Tensor:
         """The tool-tip position in the robot base frame (m), the first 3 values of a normalised state."""
@@ -328,9 +343,11 @@ class PredictiveRNN(nn.Module):
         frame_valid: Tensor,
         action_valid: Tensor,
         attention_weight: float,
+        action_base: Tensor | None = None,
     ) -> dict[str, Tensor]:
         """Losses over a window: images (B, T+1, 3, H, W), states (B, T+1, S), actions (B, T, A), normalised;
-        frame_valid (B, T+1) and action_valid (B, T) say which entries are real (not padding)."""
+        frame_valid (B, T+1) and action_valid (B, T) say which entries are real (not padding); action_base
+        (B, T, A), if given, is added to the action head's outputs (`residual_action`)."""
         cfg = self.config
         batch, steps = actions.shape[:2]
         input_valid = frame_valid[:, :steps]
@@ -366,6 +383,8 @@ class PredictiveRNN(nn.Module):
             predicted_actions.append(action)
             predicted_points.append(next_points)
         predicted_actions = torch.stack(predicted_actions, dim=1)
+        if action_base is not None:
+            predicted_actions = predicted_actions + action_base[:, first:]
         predicted_points = torch.stack(predicted_points, dim=1)
         input_valid, next_valid = input_valid[:, first:], next_valid[:, first:]
 
@@ -512,10 +531,18 @@ class PredictiveRNNPolicy(PreTrainedPolicy):
             frame_valid,
             ~batch[f"{ACTION}_is_pad"],
             attention_weight,
+            self.action_base(batch[OBS_STATE][:, : batch[ACTION].shape[1]]),
         )
         if self.training:
             self.optimizer_steps += 1
         return losses["loss"], {k: float(v.detach()) for k, v in losses.items() if k != "loss"}
+
+    def action_base(self, measured_state: Tensor) -> Tensor | None:
+        """What `residual_action` adds the action head's step to: the measured pose in the action's
+        normalised units (None when the option is off)."""
+        if not self.config.residual_action:
+            return None
+        return self.action_scaler.to_normalized(self.model.state_scaler.to_raw(measured_state))
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
@@ -526,6 +553,7 @@ class PredictiveRNNPolicy(PreTrainedPolicy):
         """
         self._check_batch(batch)
         image, state = batch[self.config.image_key], batch[OBS_STATE]
+        action_base = self.action_base(state)
         if self._hidden is not None and self._hidden[0].shape[0] != state.shape[0]:
             self.reset()  # a new vector batch
         ratio = self.config.input_mixing_ratio
@@ -533,6 +561,8 @@ class PredictiveRNNPolicy(PreTrainedPolicy):
             state = ratio * state + (1.0 - ratio) * self._previous_state_prediction
         points, maps = self.model.attend(image, state)
         action, self._hidden = self.model.act(points, state, self._hidden)
+        if action_base is not None:
+            action = action + action_base
         if ratio < 1.0:
             raw_action = self.action_scaler.to_raw(action)
             self._previous_state_prediction = self.model.state_scaler.to_normalized(raw_action)

@@ -27,7 +27,7 @@ def features(height=64, width=64, state_dim=7):
     return inputs, {"action": PolicyFeature(FeatureType.ACTION, (7,))}
 
 
-def make(name, **overrides):
+def make(name, stats=STATS, **overrides):
     config_cls, policy_cls, _, extra = MODELS[name]
     inputs, outputs = features()
     config = config_cls(
@@ -37,7 +37,7 @@ def make(name, **overrides):
         push_to_hub=False,
         **{**extra, **overrides},
     )
-    return policy_cls(config, dataset_stats=STATS)
+    return policy_cls(config, dataset_stats=stats)
 
 
 def training_batch(policy, batch_size=3, leading_pad=(0, 5, 20)):
@@ -71,6 +71,7 @@ def step_batch(batch_size=2, seed=0):
         ("tairnn", {}),
         ("tairnn", {"point_temperature": 0.01}),
         ("tairnn", {"point_temperature": 0.01, "point_temperature_warmup_steps": 10}),
+        ("sarnn", {"residual_action": True}),
     ],
 )
 def test_every_parameter_gets_a_gradient(name, overrides):
@@ -171,9 +172,9 @@ def test_state_noise_reaches_the_attention_only_when_asked(in_attention):
     assert not torch.allclose(torch.stack(seen["lstm"], dim=1), states[:, -len(seen["lstm"]) :])
 
 
-def loss_inputs(policy):
+def loss_inputs(policy, batch=None):
     """`PredictiveRNN.loss` arguments for a training batch, attention weight 1."""
-    batch = training_batch(policy)
+    batch = training_batch(policy) if batch is None else batch
     frame_valid = ~batch["observation.image_is_pad"]
     return (
         batch["observation.image"],
@@ -182,6 +183,7 @@ def loss_inputs(policy):
         frame_valid,
         ~batch["action_is_pad"],
         1.0,
+        policy.action_base(batch["observation.state"][:, :-1]),
     )
 
 
@@ -234,6 +236,44 @@ def test_attention_is_inspectable(name):
     assert maps.shape == (2, 6, 14, 14)
     assert torch.allclose(maps.sum(dim=(-1, -2)), torch.ones(2, 6), atol=1e-5)
     assert ((points >= 0) & (points <= 1)).all()
+
+
+def make_residual(name, **overrides):
+    """A residual-action policy whose action stats differ from the state's, so the base needs converting."""
+    stats = {**STATS, "action": {"min": torch.full((7,), -0.2), "max": torch.full((7,), 0.05)}}
+    return make(name, stats=stats, residual_action=True, **overrides)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_residual_action_starts_by_holding_the_measured_pose(name):
+    policy = make_residual(name).eval()
+    obs = step_batch(batch_size=2)
+    action = policy.select_action(obs)
+    held = policy.model.state_scaler.to_raw(obs["observation.state"])
+    assert torch.allclose(policy.action_scaler.to_raw(action), held, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_residual_action_adds_the_step_to_the_state_before_noise(name):
+    policy = make_residual(name, sequence_length=8)
+    with torch.no_grad():
+        policy.model.action_head.bias.fill_(0.01)
+    batch = training_batch(policy)
+    batch["action"] = policy.action_base(batch["observation.state"][:, :-1]) + 0.01
+    # Noise on the LSTM's input would enter the loss if the step were added to the noisy state.
+    noisy = policy.model.loss(*loss_inputs(policy, batch))
+    assert noisy["state_loss"] < 1e-10
+    # Off, the same head predicts the absolute pose 0.01 and misses the target.
+    policy.config.residual_action = False
+    assert policy.model.loss(*loss_inputs(policy, batch))["state_loss"] > 1e-3
+
+
+def test_residual_action_needs_matching_state_and_action_widths():
+    inputs, outputs = features(state_dim=3)
+    with pytest.raises(ValueError, match="residual_action"):
+        SARNNPolicy(
+            SARNNConfig(input_features=inputs, output_features=outputs, device="cpu", residual_action=True)
+        )
 
 
 def test_input_mixing_blends_the_previous_prediction():
