@@ -78,7 +78,8 @@ class PredictiveRNNConfig(PreTrainedConfig):
             started at zero, gives the step in the action's normalised units) instead of the absolute pose
             straight from the LSTM. The output is the same absolute next pose; what changes is what the
             network has to produce: a motion rather than a place. The measured pose is the sensor's, before
-            state noise and input mixing, in training and at evaluation alike.
+            state noise and input mixing, in training and at evaluation alike. Off by default: it ended 15-26
+            mm further from the target on two TAIRNN seeds (docs/results.md).
         optimizer_lr: Adam learning rate.
         optimizer_eps: Adam epsilon (the reference uses 1e-7).
         optimizer_weight_decay: Adam weight decay.
