@@ -243,6 +243,9 @@ def load_policy(path: str, device: str = "cpu") -> tuple[Any, Callable, Callable
     policy = get_policy_class(cfg.type).from_pretrained(path, config=cfg)
     policy.to(device)
     policy.eval()
+    # Evaluation and the analyses only run the weights that act; folding a weight average into `policy.model`
+    # lets every tool that reads the model see those.
+    policy.use_averaged_weights()
     preprocessor, postprocessor = make_pre_post_processors(
         cfg, pretrained_path=path, preprocessor_overrides={"device_processor": {"device": device}}
     )

@@ -12,6 +12,7 @@ frames later than `sequence_length` start mid-episode from a zero state; the def
 phase the paper evaluates.
 """
 
+import copy
 import logging
 from dataclasses import dataclass, field
 from typing import Any
@@ -80,6 +81,12 @@ class PredictiveRNNConfig(PreTrainedConfig):
             network has to produce: a motion rather than a place. The measured pose is the sensor's, before
             state noise and input mixing, in training and at evaluation alike. Off by default: it ended 15-26
             mm further from the target on two TAIRNN seeds (docs/results.md).
+        ema_decay: keep an exponential moving average of the weights, updated after every optimiser step with
+            this decay (0 turns it off; 0.99 averages over about the last 100 steps). The average is what acts:
+            `select_action`, and `forward` in eval mode (lerobot-train's eval loss). Training updates the raw
+            weights as usual. A checkpoint holds both, so `--resume=true` continues the average exactly. The
+            decay warms up as min(ema_decay, (1 + t) / (10 + t)) so the first steps do not drag in the
+            random initialisation (t counts the updates so far).
         optimizer_lr: Adam learning rate.
         optimizer_eps: Adam epsilon (the reference uses 1e-7).
         optimizer_weight_decay: Adam weight decay.
@@ -130,6 +137,7 @@ class PredictiveRNNConfig(PreTrainedConfig):
     augmentation: AugmentationConfig = field(default_factory=AugmentationConfig)
     input_mixing_ratio: float = 1.0
     residual_action: bool = False
+    ema_decay: float = 0.0
 
     # Training preset.
     optimizer_lr: float = 1e-3
@@ -145,6 +153,8 @@ class PredictiveRNNConfig(PreTrainedConfig):
             raise ValueError(f"sequence_length must be at least 2, got {self.sequence_length}")
         if self.num_attention_points < 1:
             raise ValueError(f"num_attention_points must be positive, got {self.num_attention_points}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"ema_decay must be in [0, 1) (0 turns the average off), got {self.ema_decay}")
         if not 0.0 <= self.input_mixing_ratio <= 1.0:
             raise ValueError(f"input_mixing_ratio must be in [0, 1], got {self.input_mixing_ratio}")
         if self.encoder_padding_mode not in ("zeros", "replicate", "reflect"):
@@ -466,6 +476,11 @@ class PredictiveRNNPolicy(PreTrainedPolicy):
         self.action_scaler = MinMaxScaler(action_dim, stats.get(ACTION))
         attention = self.make_attention(config, state_scaler, dataset_meta)
         self.model = PredictiveRNN(config, attention, state_scaler)
+        self.ema_model = None
+        if config.ema_decay > 0:
+            # The config is shared, not copied: both models read the same settings.
+            self.ema_model = copy.deepcopy(self.model, {id(config): config}).requires_grad_(False)
+            self.register_buffer("ema_updates", torch.zeros((), dtype=torch.long))
         self.register_buffer("optimizer_steps", torch.zeros((), dtype=torch.long))
         self.reset()
 
@@ -482,7 +497,33 @@ class PredictiveRNNPolicy(PreTrainedPolicy):
         return card
 
     def get_optim_params(self) -> dict:
-        return self.parameters()
+        return self.model.parameters()
+
+    @property
+    def acting_model(self) -> "PredictiveRNN":
+        """The weights that act: the moving average (`ema_decay`) outside training, the raw weights in it."""
+        return self.ema_model if self.ema_model is not None and not self.training else self.model
+
+    @torch.no_grad()
+    def update(self):
+        """Called by lerobot-train after every optimiser step: move the weight average towards the weights."""
+        if self.ema_model is None:
+            return
+        updates = int(self.ema_updates)
+        decay = min(self.config.ema_decay, (1 + updates) / (10 + updates))
+        averaged, current = list(self.ema_model.parameters()), list(self.model.parameters())
+        torch._foreach_lerp_(averaged, current, 1.0 - decay)
+        for averaged_buffer, buffer in zip(self.ema_model.buffers(), self.model.buffers(), strict=True):
+            averaged_buffer.copy_(buffer)
+        self.ema_updates += 1
+
+    def use_averaged_weights(self) -> None:
+        """Make the moving average the weights themselves and stop averaging, so that code which trains or
+        inspects `policy.model` (the scripts/ analyses) works on the weights that act. No-op without one."""
+        if self.ema_model is None:
+            return
+        self.model.load_state_dict(self.ema_model.state_dict())
+        self.ema_model = None
 
     def reset(self):
         """Start a new episode for every env of the batch: zero LSTM state, no previous prediction."""
@@ -525,7 +566,7 @@ class PredictiveRNNPolicy(PreTrainedPolicy):
         attention_weight = cfg.attention_loss_weight * s_curve(
             int(self.optimizer_steps), cfg.attention_loss_warmup_steps
         )
-        losses = self.model.loss(
+        losses = self.acting_model.loss(
             images,
             batch[OBS_STATE],
             batch[ACTION],
@@ -543,7 +584,7 @@ class PredictiveRNNPolicy(PreTrainedPolicy):
         normalised units (None when the option is off)."""
         if not self.config.residual_action:
             return None
-        return self.action_scaler.to_normalized(self.model.state_scaler.to_raw(measured_state))
+        return self.action_scaler.to_normalized(self.acting_model.state_scaler.to_raw(measured_state))
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
@@ -560,13 +601,14 @@ class PredictiveRNNPolicy(PreTrainedPolicy):
         ratio = self.config.input_mixing_ratio
         if self._previous_state_prediction is not None and ratio < 1.0:
             state = ratio * state + (1.0 - ratio) * self._previous_state_prediction
-        points, maps = self.model.attend(image, state)
-        action, self._hidden = self.model.act(points, state, self._hidden)
+        model = self.acting_model
+        points, maps = model.attend(image, state)
+        action, self._hidden = model.act(points, state, self._hidden)
         if action_base is not None:
             action = action + action_base
         if ratio < 1.0:
             raw_action = self.action_scaler.to_raw(action)
-            self._previous_state_prediction = self.model.state_scaler.to_normalized(raw_action)
+            self._previous_state_prediction = model.state_scaler.to_normalized(raw_action)
         self.last_attention = {"points": points, "maps": maps}
         return action
 

@@ -72,6 +72,7 @@ def step_batch(batch_size=2, seed=0):
         ("tairnn", {"point_temperature": 0.01}),
         ("tairnn", {"point_temperature": 0.01, "point_temperature_warmup_steps": 10}),
         ("sarnn", {"residual_action": True}),
+        ("tairnn", {"ema_decay": 0.9}),
     ],
 )
 def test_every_parameter_gets_a_gradient(name, overrides):
@@ -80,8 +81,13 @@ def test_every_parameter_gets_a_gradient(name, overrides):
     loss, info = policy.forward(training_batch(policy))
     loss.backward()
     assert set(info) == {"state_loss", "image_loss", "attention_loss"}
-    missing = [n for n, p in policy.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
+    trained = list(policy.get_optim_params())
+    missing = [n for n, p in policy.model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
     assert not missing, missing
+    assert len(trained) == len(list(policy.model.parameters()))
+    if policy.ema_model is not None:  # the average is not trained, only moved by `update`
+        assert all(p.grad is None for p in policy.ema_model.parameters())
+        assert not {id(p) for p in policy.ema_model.parameters()} & {id(p) for p in trained}
 
 
 def test_tairnn_training_points_reach_the_soft_argmax_over_the_warmup_steps():
@@ -274,6 +280,55 @@ def test_residual_action_needs_matching_state_and_action_widths():
         SARNNPolicy(
             SARNNConfig(input_features=inputs, output_features=outputs, device="cpu", residual_action=True)
         )
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_weight_average_trails_the_trained_weights_and_acts_outside_training(name):
+    policy = make(name, sequence_length=6, ema_decay=0.5).train()
+    optimizer = torch.optim.SGD(policy.get_optim_params(), lr=0.1)
+    expected = {k: v.clone() for k, v in policy.model.state_dict().items()}
+    for t in range(3):
+        loss, _ = policy.forward(training_batch(policy))
+        loss.backward()
+        optimizer.step()
+        optimizer.zero_grad()
+        policy.update()  # what lerobot-train calls after each optimiser step
+        decay = min(0.5, (1 + t) / (10 + t))  # the warm-up: 0.1, 0.18, 0.25
+        expected = {k: decay * expected[k] + (1 - decay) * v for k, v in policy.model.state_dict().items()}
+    averaged = policy.ema_model.state_dict()
+    assert all(torch.allclose(averaged[k], v, atol=1e-6) for k, v in expected.items())
+    assert not torch.allclose(averaged["action_head.weight"], policy.model.action_head.weight)
+    # Outside training the average acts: the same actions as a policy whose weights are the average.
+    policy.eval()
+    plain = make(name).eval()
+    plain.model.load_state_dict(averaged)
+    obs = step_batch(batch_size=2)
+    action = policy.select_action(obs)
+    assert torch.equal(action, plain.select_action(obs))
+    # Folding the average in (what evaluation does on loading) keeps those actions.
+    policy.use_averaged_weights()
+    policy.reset()
+    assert policy.ema_model is None and torch.equal(policy.select_action(obs), action)
+
+
+def test_weight_average_survives_a_save_and_load(tmp_path):
+    policy = make("sarnn", sequence_length=6, ema_decay=0.9).train()
+    with torch.no_grad():
+        policy.model.action_head.bias.add_(0.5)
+    policy.update()
+    policy.save_pretrained(tmp_path)
+    loaded = SARNNPolicy.from_pretrained(tmp_path)
+    assert int(loaded.ema_updates) == 1
+    for original, reloaded in ((policy.model, loaded.model), (policy.ema_model, loaded.ema_model)):
+        saved = reloaded.state_dict()
+        assert all(torch.equal(v, saved[k]) for k, v in original.state_dict().items())
+    obs = step_batch(batch_size=2)
+    assert torch.equal(policy.eval().select_action(obs), loaded.eval().select_action(obs))
+
+
+def test_weight_average_decay_must_be_below_one():
+    with pytest.raises(ValueError, match="ema_decay must be in"):
+        make("sarnn", ema_decay=1.0)
 
 
 def test_input_mixing_blends_the_previous_prediction():

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from safetensors.torch import load_file
 
 BIN = Path(sys.executable).parent
 ENV = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "HF_HUB_OFFLINE": "1"}
@@ -46,6 +47,9 @@ def trained(request, small_dataset, tmp_path_factory):
             "--env_eval_freq=4",
             "--eval.n_episodes=2",
             "--eval.batch_size=2",
+            # SARNN's run also keeps a weight average, so the stock loop's `update` hook and the rest of the
+            # chain (checkpoint, lerobot-eval, from_pretrained) are exercised with one.
+            *(["--policy.ema_decay=0.5"] if request.param == "sarnn" else []),
         ]
     )
     return request.param, out, log
@@ -61,6 +65,10 @@ def test_lerobot_train_writes_a_checkpoint_and_evaluates_in_sim(trained):
     if name == "tairnn":
         assert len(config["camera_pose"]) == 7  # read from the recorded dataset
     assert "pc_success" in log  # LeRobot's periodic rollout in the forceps env ran
+    if name == "sarnn":  # lerobot-train moved the average after each of its 4 optimiser steps
+        weights = load_file(checkpoint / "model.safetensors")
+        assert int(weights["ema_updates"]) == 4
+        assert not torch.equal(weights["ema_model.action_head.weight"], weights["model.action_head.weight"])
     assert any((out / "eval").rglob("*.mp4"))
 
 

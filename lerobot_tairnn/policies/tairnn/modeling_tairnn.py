@@ -21,7 +21,7 @@ class TAIRNNPolicy(PredictiveRNNPolicy):
     )
 
     def forward(self, batch):
-        self.model.attention.sharp_point_weight = s_curve(
+        self.acting_model.attention.sharp_point_weight = s_curve(
             int(self.optimizer_steps), self.config.point_temperature_warmup_steps
         )
         return super().forward(batch)
@@ -32,7 +32,7 @@ class TAIRNNPolicy(PredictiveRNNPolicy):
             return super().get_optim_params()
         query_weight = self.model.attention.query_weight
         return [
-            {"params": [p for p in self.parameters() if p is not query_weight]},
+            {"params": [p for p in self.model.parameters() if p is not query_weight]},
             {"params": [query_weight], "lr": lr},
         ]
 
