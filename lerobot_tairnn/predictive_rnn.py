@@ -83,10 +83,11 @@ class PredictiveRNNConfig(PreTrainedConfig):
             mm further from the target on two TAIRNN seeds (docs/results.md).
         ema_decay: keep an exponential moving average of the weights, updated after every optimiser step with
             this decay (0 turns it off; 0.99 averages over about the last 100 steps). The average is what acts:
-            `select_action`, and `forward` in eval mode (lerobot-train's eval loss). Training updates the raw
-            weights as usual. A checkpoint holds both, so `--resume=true` continues the average exactly. The
-            decay warms up as min(ema_decay, (1 + t) / (10 + t)) so the first steps do not drag in the
-            random initialisation (t counts the updates so far).
+            `select_action`, and `forward` in eval mode (lerobot-train's eval loss); training updates the raw
+            weights as usual. A checkpoint holds both, so `--resume=true` picks the average up where it
+            stopped. The decay warms up as min(ema_decay, (1 + t) / (10 + t)), t the updates so far, so the
+            first steps do not drag in the random initialisation; over the quick preset's 1,500 steps that
+            warm-up, not a decay of 0.995 or more, sets the horizon (about the last 170 steps at the end).
         optimizer_lr: Adam learning rate.
         optimizer_eps: Adam epsilon (the reference uses 1e-7).
         optimizer_weight_decay: Adam weight decay.
