@@ -64,6 +64,12 @@ class PredictiveRNNConfig(PreTrainedConfig):
             a positive value runs them over chunks of this many frames instead, which keeps activations in
             cache on CPUs (see benchmarks/bench_training.py). 0 means one call.
         image_loss_weight: lambda_img, weight of the next-image MSE.
+        image_loss_frame_fraction: share of a training batch's frames whose next image is rebuilt for the
+            image loss, a fresh random subset each step (1.0: all of them). The image branch (image encoder,
+            heatmaps, decoder) is most of a training step's convolutions, and only the image loss reads it; the
+            MSE over a random subset is an unbiased estimate of the MSE over all frames, so a fraction below 1
+            trades a noisier image gradient for a faster step. The action path always sees every frame, and
+            outside training (an eval loss) every frame is rebuilt.
         state_loss_weight: lambda_state, weight of the next-state (action) MSE.
         attention_loss_weight: lambda_attn, weight of the attention-point loss (squared Euclidean distance
             between the predicted points for t+1 and the points the generator extracts at t+1).
@@ -129,6 +135,7 @@ class PredictiveRNNConfig(PreTrainedConfig):
 
     # Loss.
     image_loss_weight: float = 0.1
+    image_loss_frame_fraction: float = 1.0
     state_loss_weight: float = 1.0
     attention_loss_weight: float = 0.1
     attention_loss_warmup_steps: int = 1000
@@ -156,6 +163,11 @@ class PredictiveRNNConfig(PreTrainedConfig):
             raise ValueError(f"num_attention_points must be positive, got {self.num_attention_points}")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError(f"ema_decay must be in [0, 1) (0 turns the average off), got {self.ema_decay}")
+        if not 0.0 < self.image_loss_frame_fraction <= 1.0:
+            raise ValueError(
+                "image_loss_frame_fraction must be in (0, 1] (1 rebuilds every frame), got "
+                f"{self.image_loss_frame_fraction}"
+            )
         if not 0.0 <= self.input_mixing_ratio <= 1.0:
             raise ValueError(f"input_mixing_ratio must be in [0, 1], got {self.input_mixing_ratio}")
         if self.encoder_padding_mode not in ("zeros", "replicate", "reflect"):
@@ -408,11 +420,20 @@ class PredictiveRNN(nn.Module):
             predicted_points[:, :-1], attention_targets, input_valid[:, :-1] & input_valid[:, 1:]
         )
         # Heatmaps of the predicted points weight the image features of frame t to rebuild frame t + 1.
+        rebuild_frames, rebuild_points = input_frames[next_valid_of_inputs], predicted_points[next_valid]
+        if self.training and cfg.image_loss_frame_fraction < 1.0 and len(target_frames) > 1:
+            keep = max(1, round(cfg.image_loss_frame_fraction * len(target_frames)))
+            pick = torch.randperm(len(target_frames), device=target_frames.device)[:keep]
+            rebuild_frames, rebuild_points, target_frames = (
+                rebuild_frames[pick],
+                rebuild_points[pick],
+                target_frames[pick],
+            )
         rebuilt = chunked(
             lambda frames, next_points: self.decoder(self.image_encoder(frames) * self.heatmaps(next_points)),
             cfg.encoder_chunk_frames,
-            input_frames[next_valid_of_inputs],
-            predicted_points[next_valid],
+            rebuild_frames,
+            rebuild_points,
         )
         image_loss = (
             nn.functional.mse_loss(rebuilt, target_frames) if len(target_frames) else rebuilt.sum() * 0

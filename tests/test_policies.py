@@ -73,6 +73,7 @@ def step_batch(batch_size=2, seed=0):
         ("tairnn", {"point_temperature": 0.01, "point_temperature_warmup_steps": 10}),
         ("sarnn", {"residual_action": True}),
         ("tairnn", {"ema_decay": 0.9}),
+        ("sarnn", {"image_loss_frame_fraction": 0.25}),
     ],
 )
 def test_every_parameter_gets_a_gradient(name, overrides):
@@ -329,6 +330,36 @@ def test_weight_average_survives_a_save_and_load(tmp_path):
 def test_weight_average_decay_must_be_below_one():
     with pytest.raises(ValueError, match="ema_decay must be in"):
         make("sarnn", ema_decay=1.0)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_image_loss_on_a_frame_subset_rebuilds_fewer_frames_and_estimates_the_full_loss(name):
+    no_augmentation = AugmentationConfig(enable=False)
+    full = make(name, sequence_length=8, augmentation=no_augmentation)
+    subset = make(name, sequence_length=8, augmentation=no_augmentation, image_loss_frame_fraction=0.25)
+    subset.model.load_state_dict(full.model.state_dict())
+    rebuilt = []
+    subset.model.decoder.register_forward_hook(lambda module, args, out: rebuilt.append(len(out)))
+    inputs = loss_inputs(full)
+    frames = int((inputs[3][:, :-1] & inputs[3][:, 1:]).sum())  # frames with a next frame: 8 + 3 + 0
+    with torch.no_grad():
+        target = float(full.train().model.loss(*inputs)["image_loss"])
+        # Outside training every frame is rebuilt: the same loss as without the option.
+        assert float(subset.eval().model.loss(*inputs)["image_loss"]) == pytest.approx(target, rel=1e-6)
+        assert rebuilt == [frames]
+        subset.train()
+        torch.manual_seed(0)
+        draws = [float(subset.model.loss(*inputs)["image_loss"]) for _ in range(60)]
+    assert set(rebuilt[1:]) == {round(0.25 * frames)}
+    assert len(set(draws)) > 1  # a fresh subset every step
+    # Unbiased: the mean over draws approaches the loss over every frame.
+    assert sum(draws) / len(draws) == pytest.approx(target, rel=0.02)
+
+
+def test_image_loss_frame_fraction_must_be_a_share():
+    for bad in (0.0, 1.5):
+        with pytest.raises(ValueError, match="image_loss_frame_fraction must be in"):
+            make("sarnn", image_loss_frame_fraction=bad)
 
 
 def test_input_mixing_blends_the_previous_prediction():
