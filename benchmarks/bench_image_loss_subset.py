@@ -20,6 +20,7 @@ from bench_training import make_policy, train_step, training_batch
 from lerobot_tairnn.cpu_memory import keep_freed_memory
 
 FRACTIONS = (1.0, 0.5, 0.25, 0.125)
+BATCH_SIZE, SEQUENCE_LENGTH = 8, 48  # the quick preset's
 
 
 def main() -> None:
@@ -34,13 +35,16 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     keep_freed_memory()  # what a policy built on the CPU does in lerobot-train
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {rounds} rounds")
-    batch = training_batch(8, 48)
+    batch = training_batch(BATCH_SIZE, SEQUENCE_LENGTH)
     for name in ("sarnn", "tairnn"):
         runs = {}
         for fraction in FRACTIONS:
             torch.manual_seed(0)
             policy = make_policy(
-                name, encoder_strides=(2, 2, 1), sequence_length=48, image_loss_frame_fraction=fraction
+                name,
+                encoder_strides=(2, 2, 1),
+                sequence_length=SEQUENCE_LENGTH,
+                image_loss_frame_fraction=fraction,
             ).train()
             optimizer = torch.optim.Adam(policy.parameters())
             train_step(policy, optimizer, batch)  # warm-up: oneDNN picks its kernels
@@ -55,7 +59,7 @@ def main() -> None:
             best = min(times)
             print(
                 f"quick preset, {name:<6} image loss on {fraction:>5.3f} of the frames: step {best * 1e3:6.0f} ms, "
-                f"{8 * 48 / best:5.0f} frames/s, {every_frame / best:.2f}x",
+                f"{BATCH_SIZE * SEQUENCE_LENGTH / best:5.0f} frames/s, {every_frame / best:.2f}x",
                 flush=True,
             )
 

@@ -420,15 +420,15 @@ class PredictiveRNN(nn.Module):
             predicted_points[:, :-1], attention_targets, input_valid[:, :-1] & input_valid[:, 1:]
         )
         # Heatmaps of the predicted points weight the image features of frame t to rebuild frame t + 1.
-        rebuild_frames, rebuild_points = input_frames[next_valid_of_inputs], predicted_points[next_valid]
+        rebuild_points = predicted_points[next_valid]
         if self.training and cfg.image_loss_frame_fraction < 1.0 and len(target_frames) > 1:
             keep = max(1, round(cfg.image_loss_frame_fraction * len(target_frames)))
             pick = torch.randperm(len(target_frames), device=target_frames.device)[:keep]
-            rebuild_frames, rebuild_points, target_frames = (
-                rebuild_frames[pick],
-                rebuild_points[pick],
-                target_frames[pick],
-            )
+            # Gather only the picked input frames, not a copy of every one first.
+            rebuild_frames = input_frames[next_valid_of_inputs.nonzero().squeeze(1)[pick]]
+            rebuild_points, target_frames = rebuild_points[pick], target_frames[pick]
+        else:
+            rebuild_frames = input_frames[next_valid_of_inputs]
         rebuilt = chunked(
             lambda frames, next_points: self.decoder(self.image_encoder(frames) * self.heatmaps(next_points)),
             cfg.encoder_chunk_frames,
