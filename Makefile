@@ -24,10 +24,11 @@ $(STAMP): pyproject.toml
 	@# on the same disk, so the installed files are hard links into it: the install needs about the venv's
 	@# size of disk, and deleting the cache afterwards leaves the venv whole. It compiles the bytecode as pip does:
 	@# where PYTHONDONTWRITEBYTECODE is set (as on our machines) Python never writes it, and every process
-	@# compiled torch and lerobot again (the test suite took 13 min instead of 7). pip is the fallback.
+	@# compiled torch and lerobot again (the test suite took 13 min instead of 7). pip is the fallback; it starts
+	@# by deleting uv's cache, since a uv that stopped half-way (a full disk, say) leaves gigabytes of it behind.
 	PIP_NO_CACHE_DIR=1 $(PY) -m pip install --quiet uv
 	UV_CACHE_DIR=$(VENV)/.uv-cache UV_NATIVE_TLS=1 $(VENV)/bin/uv pip install --python $(PY) --quiet --compile-bytecode -e '.[dev]' \
-		|| { echo "uv failed; installing with pip"; PIP_NO_CACHE_DIR=1 $(PY) -m pip install --quiet -e '.[dev]'; }
+		|| { echo "uv failed; installing with pip"; rm -rf $(VENV)/.uv-cache; PIP_NO_CACHE_DIR=1 $(PY) -m pip install --quiet -e '.[dev]'; }
 	rm -rf $(VENV)/.uv-cache
 	@bash scripts/check_video_decoder.sh $(PY)
 	@touch $(STAMP)
