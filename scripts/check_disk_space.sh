@@ -7,6 +7,8 @@ need_gb=$2
 free_kb=$(df -Pk "$dir" 2>/dev/null | awk 'NR == 2 {print $4}')
 [ -n "$free_kb" ] || exit 0
 free_gb=$((free_kb / 1024 / 1024))
+# Always said, so that a log of an install that ran out of space shows how much there was.
+echo "$free_gb GB free at $(cd "$dir" && pwd) (the install needs about $need_gb GB)"
 if [ "$free_gb" -lt "$need_gb" ]; then
 	echo "warning: $free_gb GB free at $(cd "$dir" && pwd); installing torch (PyPI's CUDA build), lerobot and mujoco" >&2
 	echo "         needs about $need_gb GB. Free some space (old clones, their .venv folders) if pip stops with" >&2
