@@ -50,6 +50,19 @@ def trained(request, small_dataset, tmp_path_factory):
             # SARNN's run also keeps a weight average, so the stock loop's `update` hook and the rest of the
             # chain (checkpoint, lerobot-eval, from_pretrained) are exercised with one.
             *(["--policy.ema_decay=0.5"] if request.param == "sarnn" else []),
+            # TAIRNN's run trains with LeRobot's own optimiser and scheduler flags instead of the preset's,
+            # as the README shows for decoupled weight decay.
+            *(
+                [
+                    "--use_policy_training_preset=false",
+                    "--optimizer.type=adamw",
+                    "--optimizer.weight_decay=0.1",
+                    "--scheduler.type=cosine_annealing_with_warmup",
+                    "--scheduler.num_warmup_steps=2",
+                ]
+                if request.param == "tairnn"
+                else []
+            ),
         ]
     )
     return request.param, out, log
@@ -64,6 +77,14 @@ def test_lerobot_train_writes_a_checkpoint_and_evaluates_in_sim(trained):
     assert config["type"] == name
     if name == "tairnn":
         assert len(config["camera_pose"]) == 7  # read from the recorded dataset
+        train_config = json.loads((checkpoint / "train_config.json").read_text())
+        assert train_config["optimizer"]["type"] == "adamw"
+        assert train_config["optimizer"]["weight_decay"] == 0.1
+        assert train_config["scheduler"]["type"] == "cosine_annealing_with_warmup"
+        # What the optimiser ran with, as lerobot-train saved it for a resume: AdamW's decoupled decay.
+        training_state = out / "checkpoints" / "last" / "training_state"
+        (group,) = json.loads((training_state / "optimizer_param_groups.json").read_text())
+        assert group["decoupled_weight_decay"] and group["weight_decay"] == 0.1
     assert "pc_success" in log  # LeRobot's periodic rollout in the forceps env ran
     if name == "sarnn":  # lerobot-train moved the average after each of its 4 optimiser steps
         weights = load_file(checkpoint / "model.safetensors")
