@@ -10,7 +10,7 @@ free_gb=$((free_kb / 1024 / 1024))
 # Always said, so that a log of an install that ran out of space shows how much there was.
 echo "$free_gb GB free at $(cd "$dir" && pwd) (the install needs about $need_gb GB)"
 if [ "$free_gb" -lt "$need_gb" ]; then
-	echo "warning: $free_gb GB free at $(cd "$dir" && pwd); installing torch (PyPI's CUDA build), lerobot and mujoco" >&2
-	echo "         needs about $need_gb GB. Free some space (old clones, their .venv folders) if pip stops with" >&2
-	echo "         'No space left on device'; 'make setup' picks up where it stopped." >&2
+	echo "warning: that is less than torch (PyPI's CUDA build), lerobot and mujoco need. Free some space (old" >&2
+	echo "         clones, their .venv folders) if pip stops with 'No space left on device'; 'make setup' picks up" >&2
+	echo "         where it stopped." >&2
 fi
