@@ -57,7 +57,7 @@ CHECKPOINT_DIR = ".recorder_checkpoint"
 DISTRACTOR_LEVELS = ("none", "paper", "strong")
 INITIAL_AREA_MODES = ("random", "cycle")
 # Values of env settings added after the first release, for datasets whose camera_info.json predates them.
-LEGACY_ENV_SETTINGS = {"initial_areas": "random"}
+LEGACY_ENV_SETTINGS = {"initial_areas": "random", "approach_variation": 1.0}
 
 
 @dataclass
@@ -118,9 +118,14 @@ class ExpertConfig:
 
     Args:
         right_side_bias: approach from the right side (the paper's biased-data ablation).
+        approach_variation: how much the approach path varies between episodes, in [0, 1]: 1 draws its
+            duration, sideways swing and curvature over their whole ranges (the default dataset); 0 gives
+            every episode the same path shape from its start pose to the sphere. The spheres, start poses and
+            the later phases do not change with it.
     """
 
     right_side_bias: bool = False
+    approach_variation: float = 1.0
 
 
 @dataclass
@@ -143,6 +148,11 @@ class RecordConfig:
         if self.env.distractors not in DISTRACTOR_LEVELS:
             raise ValueError(
                 f"--env.distractors must be one of {DISTRACTOR_LEVELS}, got {self.env.distractors!r}"
+            )
+        if not 0.0 <= self.expert.approach_variation <= 1.0:
+            raise ValueError(
+                f"--expert.approach_variation must be in [0, 1] (1: the default recording), got "
+                f"{self.expert.approach_variation}"
             )
         if self.env.initial_areas not in INITIAL_AREA_MODES:
             raise ValueError(
@@ -194,6 +204,7 @@ def env_settings(cfg: RecordConfig) -> dict:
         "observation_height": cfg.env.observation_height,
         "observation_width": cfg.env.observation_width,
         "right_side_bias": cfg.expert.right_side_bias,
+        "approach_variation": cfg.expert.approach_variation,
         "initial_areas": cfg.env.initial_areas,
     }
 
@@ -285,7 +296,12 @@ def make_env(cfg: RecordEnvConfig):
 
 
 def run_expert_episode(
-    env, seed: int, right_side_bias: bool = False, on_step=None, initial_area: str | None = None
+    env,
+    seed: int,
+    right_side_bias: bool = False,
+    on_step=None,
+    initial_area: str | None = None,
+    approach_variation: float = 1.0,
 ) -> tuple[list[dict], bool]:
     """Roll out the scripted expert once; returns (frames, success).
 
@@ -294,7 +310,9 @@ def run_expert_episode(
     """
     from gym_forceps.expert import ScriptedExpert
 
-    expert = ScriptedExpert(env.unwrapped, seed=seed, right_side_bias=right_side_bias)
+    expert = ScriptedExpert(
+        env.unwrapped, seed=seed, right_side_bias=right_side_bias, approach_variation=approach_variation
+    )
     options = None if initial_area is None else {"initial_area": initial_area}
     obs, info = env.reset(seed=seed, options=options)
     expert.reset()
@@ -696,6 +714,7 @@ def _successful_episode(env, cfg: RecordConfig, episode_index: int, bar, frames_
             cfg.expert.right_side_bias,
             on_step=on_step,
             initial_area=episode_area(cfg.env.initial_areas, episode_index),
+            approach_variation=cfg.expert.approach_variation,
         )
         if success:
             return frames, seed, skipped

@@ -8,7 +8,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from gym_forceps import constants as C  # noqa: E402
 from gym_forceps.env import ForcepsEnv  # noqa: E402
-from gym_forceps.expert import PHASES, ScriptedExpert  # noqa: E402
+from gym_forceps.expert import PHASES, ScriptedExpert, bezier, min_jerk  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -18,9 +18,11 @@ def env():
     e.close()
 
 
-def run_episode(env, seed, right_side_bias=False, area=None):
+def run_episode(env, seed, right_side_bias=False, area=None, approach_variation=1.0):
     obs, info = env.reset(seed=seed, options={"initial_area": area} if area else None)
-    expert = ScriptedExpert(env, seed=seed, right_side_bias=right_side_bias)
+    expert = ScriptedExpert(
+        env, seed=seed, right_side_bias=right_side_bias, approach_variation=approach_variation
+    )
     expert.reset()
     sphere0 = env.sphere_position()
     log = {"phase": [], "distance_mm": [], "tip": [], "action": []}
@@ -76,3 +78,30 @@ def test_right_side_bias_changes_the_approach_side(env):
     unbiased = [approach_side(s, False) for s in range(3, 6)]
     assert all(b > 0.003 for b in biased), biased
     assert np.mean(biased) > np.mean(unbiased) + 0.003, (biased, unbiased)
+
+
+def test_approach_variation_zero_gives_every_episode_the_same_path_shape(env):
+    """At 0 every approach is the middle of the default's ranges: 32 steps along the Bezier curve from the
+    start to the sphere with no sideways swing, its second control point 22.5 mm above the sphere."""
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        start, sphere = obs["agent_pos"][:3].astype(np.float64), env.sphere_position()
+        middle = bezier(
+            start, start + (sphere - start) / 3 + [0, 0, 0.005], sphere + [0, 0, 0.0225], sphere, min_jerk(32)
+        )
+        _, log, _ = run_episode(env, seed, approach_variation=0.0)
+        np.testing.assert_allclose(np.array(log["action"])[:32, :3], middle, atol=1e-6)
+        assert min(log["distance_mm"][: log["phase"].count("approach")]) < 10.0
+        _, default_log, _ = run_episode(env, seed)
+        assert np.abs(np.array(default_log["action"])[:32, :3] - middle).max() > 0.002
+
+
+def test_approach_variation_one_is_the_default_expert(env):
+    _, log, _ = run_episode(env, 4)
+    _, log_one, _ = run_episode(env, 4, approach_variation=1.0)
+    np.testing.assert_array_equal(np.array(log["action"]), np.array(log_one["action"]))
+
+
+def test_approach_variation_outside_zero_one_is_refused(env):
+    with pytest.raises(ValueError, match="approach_variation must be in"):
+        ScriptedExpert(env, seed=0, approach_variation=1.5)

@@ -166,6 +166,7 @@ def test_camera_info(recorded):
     assert info["env"]["task"] == "ForcepsPickPlace-v0" and info["env"]["distractors"] == "paper"
     assert [e["episode_index"] for e in info["recording"]["episodes"]] == [0, 1]
     assert info["env"]["initial_areas"] == "random"
+    assert info["env"]["approach_variation"] == 1.0
     assert info["env"]["scene_sha256"] == scene_sha256()
     assert info["env"]["constants_sha256"] == constants_sha256()
     assert info["env"]["code_sha256"] == code_sha256()
@@ -191,6 +192,7 @@ def test_existing_dataset_without_resume_is_left_intact(recorded):
         ("--dataset.use_videos=false", "use_videos"),
         ("--env.distractors=strong", "distractors"),
         ("--env.initial_areas=cycle", "initial_areas"),
+        ("--expert.approach_variation=0", "approach_variation"),
     ],
 )
 def test_resume_with_other_settings_is_refused(recorded, flag, message):
@@ -239,7 +241,7 @@ def test_dataset_from_before_initial_areas_resumes_as_random(recorded, tmp_path)
     shutil.copytree(recorded[0], root)
     info_path = root / "meta" / "camera_info.json"
     info = json.loads(info_path.read_text())
-    for key in ("initial_areas", "scene_sha256", "constants_sha256", "code_sha256"):
+    for key in ("initial_areas", "approach_variation", "scene_sha256", "constants_sha256", "code_sha256"):
         del info["env"][key]
     del info["recording"]["recorder_sha256"]
     info_path.write_text(json.dumps(info))
@@ -280,6 +282,13 @@ def test_bad_initial_areas_is_refused(tmp_path):
     with pytest.raises(Exception) as err:  # draccus wraps the config's ValueError in a ParsingError
         main(cli_args(tmp_path / "ds", 1, "--env.initial_areas=corners"))
     assert "--env.initial_areas must be one of" in str(err.value.__cause__)
+    assert not (tmp_path / "ds").exists()
+
+
+def test_bad_approach_variation_is_refused(tmp_path):
+    with pytest.raises(Exception) as err:  # draccus wraps the config's ValueError in a ParsingError
+        main(cli_args(tmp_path / "ds", 1, "--expert.approach_variation=2"))
+    assert "--expert.approach_variation must be in [0, 1]" in str(err.value.__cause__)
     assert not (tmp_path / "ds").exists()
 
 

@@ -34,12 +34,22 @@ class ScriptedExpert:
 
     `right_side_bias=True` reproduces the paper's demonstrations with the right-hand manipulator: the
     approach always comes in from the image-right (+x) side of the target.
+
+    `approach_variation` scales how far the approach's random draws (duration, the path's sideways swing and
+    its control points) stray from the middle of their ranges: 1 draws them over the whole range, 0 gives
+    every episode the same path shape from its start pose to the sphere. The RNG is drawn from identically
+    at every value, so episodes of one seed differ only in the approach path.
     """
 
-    def __init__(self, env, seed: int | None = None, right_side_bias: bool = False):
+    def __init__(
+        self, env, seed: int | None = None, right_side_bias: bool = False, approach_variation: float = 1.0
+    ):
+        if not 0.0 <= approach_variation <= 1.0:
+            raise ValueError(f"approach_variation must be in [0, 1], got {approach_variation}")
         self.env = env
         self.rng = np.random.default_rng(seed)
         self.right_side_bias = right_side_bias
+        self.approach_variation = approach_variation
         self.phase, self.done = "done", True
         self._plan = np.zeros((0, 8), dtype=np.float32)
         self._phases: list[str] = []
@@ -56,13 +66,16 @@ class ScriptedExpert:
         segments = []
 
         # Approach: curved path ending at the sphere centre, jaws open.
-        n = int(rng.integers(28, 38))
-        side = rng.uniform(0.025, 0.045) if self.right_side_bias else rng.uniform(-0.03, 0.03)
+        def draw(low, high):
+            return self._towards_middle(rng.uniform(low, high), low, high)
+
+        n = round(self._towards_middle(int(rng.integers(28, 38)), 28, 37))
+        side = draw(0.025, 0.045) if self.right_side_bias else draw(-0.03, 0.03)
         p0, p3 = start[:3], sphere
-        p1 = p0 + (p3 - p0) / 3 + np.array([rng.uniform(-0.015, 0.015), rng.uniform(-0.015, 0.015), 0.005])
+        p1 = p0 + (p3 - p0) / 3 + np.array([draw(-0.015, 0.015), draw(-0.015, 0.015), 0.005])
         if self.right_side_bias:
             p1[0] = max(p1[0], p3[0] + 0.02)
-        p2 = p3 + np.array([side, rng.uniform(-0.008, 0.008), rng.uniform(0.015, 0.03)])
+        p2 = p3 + np.array([side, draw(-0.008, 0.008), draw(0.015, 0.03)])
         s = min_jerk(n)
         segments.append(("approach", bezier(p0, p1, p2, p3, s), slerp(q0, q_work, s), np.ones(n)))
         segments.append(self._hold("approach", p3, q_work, 1.0, int(rng.integers(2, 5))))
@@ -122,6 +135,14 @@ class ScriptedExpert:
         if self._t == len(self._plan):  # the last planned command: the episode is complete once executed
             self.phase, self.done = "done", True
         return action
+
+    def _towards_middle(self, value, low: float, high: float):
+        """A draw from [low, high] moved towards the range's middle by `approach_variation`; exactly the
+        draw at 1, so the default recordings are unchanged."""
+        if self.approach_variation == 1.0:
+            return value
+        middle = (low + high) / 2
+        return middle + self.approach_variation * (value - middle)
 
     @staticmethod
     def _hold(phase: str, pos, quat, grip: float, n: int):
