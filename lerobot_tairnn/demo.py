@@ -1,11 +1,13 @@
 """`make demo`: record, train SARNN and TAIRNN, evaluate them as in the paper, draw figures, write a report.
 
     python -m lerobot_tairnn.demo [--output_dir outputs/demo] [--trials_per_area 10] [--force]
+                                  [--tairnn_flag=--policy.<field>=<value>] [--sarnn_flag=...] [--train_flag=...]
 
 Stages (each is reused when its output is already complete, unless --force):
     1. record   the default 15-episode dataset (lerobot-tairnn-record) -> <out>/data
                 (a partial dataset is completed with --resume=true)
-    2. train    SARNN and TAIRNN with the stock lerobot-train and configs/train_<model>_quick.json,
+    2. train    SARNN and TAIRNN with the stock lerobot-train and configs/train_<model>_quick.json
+                (plus any --<model>_flag and --train_flag, passed on to that model's lerobot-train),
        + eval   side by side with one core each -> <out>/train/<model>, output in <out>/train/<model>.log
                 (a partial run resumes from its last checkpoint); then both models under distractors
                 paper -> <out>/<model>/table1.json (with frames for the figures), and none / strong ->
@@ -38,6 +40,7 @@ from lerobot_tairnn.evaluation_jobs import EvalJob
 from lerobot_tairnn.record import simulation_mismatch
 from lerobot_tairnn.training_jobs import (
     TrainJob,
+    check_train_flags,
     checkpoint_path,
     child_env,
     console_script,
@@ -146,6 +149,17 @@ def record_dataset(
 def train_config_path(model: str, config_dir: Path | None = None) -> Path:
     """`configs/train_<model>_quick.json` (or the same name under `config_dir`)."""
     return Path(config_dir or CONFIG_DIR) / f"train_{model}_quick.json"
+
+
+def model_train_flags(args: argparse.Namespace) -> dict[str, tuple[str, ...]]:
+    """The lerobot-train flags of each model from `--train_flag` (both) and `--<model>_flag`, checked against
+    that model's config (`check_train_flags`; a bad one is a usage error before anything runs)."""
+    flags = {}
+    for model in MODELS:
+        given = [("--train_flag", f) for f in args.train_flag or []]
+        given += [(f"--{model}_flag", f) for f in getattr(args, f"{model}_flag") or []]
+        flags[model] = check_train_flags(train_config_path(model, args.config_dir), given)
+    return flags
 
 
 # ------------------------------------------------------------------------------ training + evaluation
@@ -339,9 +353,11 @@ def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) 
         cfg_path = checkpoint_path(output_dir / "train" / model) / "train_config.json"
         if cfg_path.is_file():
             cfg = load_json(cfg_path)
+            flags = settings.get("train_flags", {}).get(model)
             train_info.append(
                 f"- {model.upper()}: {cfg.get('steps')} steps, batch size {cfg.get('batch_size')}, "
                 f"checkpoint `{checkpoint_path(output_dir / 'train' / model).relative_to(output_dir)}`"
+                + (f", lerobot-train flags beyond the config: `{' '.join(flags)}`" if flags else "")
             )
     n = settings["trials_per_area"]
     lines = [
@@ -459,9 +475,12 @@ def run_demo(
     levels: Sequence[str] = DISTRACTOR_LEVELS,
     config_dir: Path | None = None,
     training_steps: int | None = None,
+    train_flags: dict[str, Sequence[str]] | None = None,
 ) -> Path:
     """The whole `make demo` pipeline; returns the report path. `training_steps` overrides the quick
-    configs' optimiser steps (None: what they set)."""
+    configs' optimiser steps (None: what they set); `train_flags[model]` are lerobot-train flags added to that
+    model's config (checked by `check_train_flags`)."""
+    train_flags = {m: tuple((train_flags or {}).get(m, ())) for m in MODELS}
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     timer = StageTimer(output_dir)
@@ -470,7 +489,13 @@ def run_demo(
     timer.run("record", lambda: record_dataset(data_root, num_episodes, seed, force, repo_id))
     jobs = [
         TrainJob(
-            m, data_root, output_dir / "train" / m, train_config_path(m, config_dir), repo_id, training_steps
+            m,
+            data_root,
+            output_dir / "train" / m,
+            train_config_path(m, config_dir),
+            repo_id,
+            training_steps,
+            extra_args=train_flags[m],
         )
         for m in MODELS
     ]
@@ -500,6 +525,7 @@ def run_demo(
         "num_episodes": num_episodes,
         "steps": steps,
         "data_root": str(data_root),
+        "train_flags": train_flags,
     }
     report = write_report(output_dir, timer, settings)
     log.info("report: %s", report)
@@ -530,6 +556,15 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
         help="disturbance levels to evaluate (paper is always evaluated)",
     )
     parser.add_argument("--force", action="store_true", help="redo every stage even when its output exists")
+    for name, whose in (("train_flag", "both models'"), *((f"{m}_flag", f"{m.upper()}'s") for m in MODELS)):
+        parser.add_argument(
+            f"--{name}",
+            action="append",
+            metavar="KEY=VALUE",
+            help=f"a flag for {whose} lerobot-train on top of the config, e.g. "
+            f"--{name}=--policy.point_temperature=0.01 or --{name} policy.point_temperature=0.01 "
+            "(repeat for several)",
+        )
 
 
 def setup_logging() -> None:
@@ -553,6 +588,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     add_run_arguments(parser)
     args = parser.parse_args(argv)
+    try:
+        train_flags = model_train_flags(args)
+    except ValueError as err:
+        parser.error(str(err))
     setup_logging()
     report = run_demo(
         args.output_dir,
@@ -565,6 +604,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         args.levels,
         args.config_dir,
         args.training_steps,
+        train_flags,
     )
     print(f"wrote {report}")
 

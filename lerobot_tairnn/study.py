@@ -69,10 +69,16 @@ def study_training_steps(config_path: Path, demos: int, growth: float) -> int | 
 
 
 def demo_run_reusable(
-    demo_dir: Path, demos: int, seed: int, config_dir: Path | None, steps: dict[str, int] | None = None
+    demo_dir: Path,
+    demos: int,
+    seed: int,
+    config_dir: Path | None,
+    steps: dict[str, int] | None = None,
+    train_flags: dict[str, tuple[str, ...]] | None = None,
 ) -> bool:
     """Whether `make demo` already recorded `demos` episodes with this seed and trained both models with the
-    settings the configs hold now (and `steps[model]` optimiser steps, where given)."""
+    settings the configs hold now (and `steps[model]` optimiser steps and the lerobot-train flags
+    `train_flags[model]`, where given)."""
     data = Path(demo_dir) / "data"
     if demo.dataset_episodes(data) != demos:
         return False
@@ -87,7 +93,15 @@ def demo_run_reusable(
             return False
     for m in demo.MODELS:
         train_dir, config_path = Path(demo_dir) / "train" / m, demo.train_config_path(m, config_dir)
-        job = TrainJob(m, data, train_dir, config_path, repo_id="", steps=(steps or {}).get(m))
+        job = TrainJob(
+            m,
+            data,
+            train_dir,
+            config_path,
+            repo_id="",
+            steps=(steps or {}).get(m),
+            extra_args=(train_flags or {}).get(m, ()),
+        )
         if not job.finished():
             return False
         problem = job.reuse_problem()
@@ -146,6 +160,12 @@ def training_steps_text(train_steps: dict[int, dict[str, int | None]]) -> str:
         )
         + f" with {numbers} demonstrations"
     )
+
+
+def train_flags_text(train_flags: dict[str, Sequence[str]]) -> str:
+    """', with `--policy.x=1` beyond the config for TAIRNN' for the models trained with extra flags."""
+    given = [f"`{' '.join(flags)}` for {m.upper()}" for m, flags in train_flags.items() if flags]
+    return f", with the lerobot-train flags {' and '.join(given)} beyond the config" if given else ""
 
 
 def seeds_text(rows: list[dict]) -> str:
@@ -287,6 +307,7 @@ def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTime
         f"`paper`, seed base {settings['seed']} (smaller datasets are prefixes of larger ones); each model "
         f"trained with configs/train_<model>_quick.json on {seeds_text(rows)}"
         + training_steps_text(settings.get("train_steps", {}))
+        + train_flags_text(settings.get("train_flags", {}))
         + seed_note,
         f"- Evaluation: 5 areas × {settings['trials_per_area']} trials × {settings['steps']} steps per "
         "disturbance level; identical initial conditions for every model and count.",
@@ -365,10 +386,14 @@ def run_study(
     force: bool = False,
     steps_growth: float = STEPS_GROWTH_PER_TRIPLING,
     training_seeds: Sequence[int] | None = None,
+    train_flags: dict[str, Sequence[str]] | None = None,
 ) -> Path:
     """The whole `make study` pipeline; returns the report path. `steps` is per evaluation trial; the
     training steps follow `training_steps` with `steps_growth` (0: the presets' steps for every count).
-    `training_seeds` trains every model and count once per seed (default: the configs' own seed)."""
+    `training_seeds` trains every model and count once per seed (default: the configs' own seed);
+    `train_flags[model]` are lerobot-train flags added to that model's config (checked by
+    `training_jobs.check_train_flags`)."""
+    train_flags = {m: tuple((train_flags or {}).get(m, ())) for m in demo.MODELS}
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     timer = demo.StageTimer(output_dir)
@@ -391,7 +416,7 @@ def run_study(
             demo_dir is not None
             and not force
             and any(s is None for _, s in runs)
-            and demo_run_reusable(demo_dir, n, seed, config_dir, train_steps[n])
+            and demo_run_reusable(demo_dir, n, seed, config_dir, train_steps[n], train_flags)
         )
         repo_id = f"local/forceps{n}"
         train_dirs = {(m, s): output_dir / "train" / f"{m}-{n}demos{seed_tag(s)}" for m, s in runs}
@@ -414,6 +439,7 @@ def run_study(
                 repo_id,
                 train_steps[n][m],
                 s,
+                train_flags[m],
             )
             for m, s in runs
             if not (reuse_demo and s is None)
@@ -443,7 +469,13 @@ def run_study(
             lambda ts=jobs, es=eval_jobs: demo.train_and_evaluate(ts, es, force),
         )
         rows += [{**row, "table": demo.load_json(job.eval_dir / "table1.json")} for row, job in evaluations]
-    settings = {"trials_per_area": trials_per_area, "seed": seed, "steps": steps, "train_steps": train_steps}
+    settings = {
+        "trials_per_area": trials_per_area,
+        "seed": seed,
+        "steps": steps,
+        "train_steps": train_steps,
+        "train_flags": train_flags,
+    }
     report = write_study_report(output_dir, rows, timer, settings)
     log.info("report: %s", report)
     return report
@@ -477,6 +509,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     demo.add_run_arguments(parser)
     args = parser.parse_args(argv)
+    try:
+        train_flags = demo.model_train_flags(args)
+    except ValueError as err:
+        parser.error(str(err))
     demo.setup_logging()
     report = run_study(
         args.output_dir,
@@ -491,6 +527,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         args.force,
         args.steps_growth,
         args.training_seeds,
+        train_flags,
     )
     print(f"wrote {report}")
 

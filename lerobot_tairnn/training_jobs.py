@@ -10,7 +10,9 @@ one progress bar per run, read from those logs. The runner itself, `run_side_by_
 evaluations (`evaluation_jobs`).
 """
 
+import contextlib
 import hashlib
+import io
 import json
 import logging
 import os
@@ -85,16 +87,69 @@ def training_complete(train_dir: Path, config_path: Path, steps: int | None = No
 # Settings of a train config that TrainJob or lerobot-train itself sets (dataset location, output folder,
 # resumption).
 JOB_KEYS = ("dataset", "output_dir", "resume")
+# Settings a config may leave unset (null) that lerobot-train fills in: the optimiser and scheduler from the
+# policy's presets, TAIRNN's camera pose from the dataset the recorder wrote.
+FILLED_AT_TRAINING = ("optimizer", "scheduler", "policy.camera_pose")
 
 
-def resolved_train_config(config_path: Path) -> dict:
-    """A train config json with LeRobot's and the policy's defaults filled in, as plain JSON values."""
+def resolved_train_config(config_path: Path, args: Sequence[str] = ()) -> dict:
+    """A train config json with lerobot-train flags `args` applied and LeRobot's and the policy's defaults
+    filled in, as plain JSON values."""
     import draccus
     from lerobot.configs.train import TrainPipelineConfig
 
     import lerobot_tairnn  # noqa: F401  (registers the policy types the config names)
 
-    return draccus.encode(draccus.parse(TrainPipelineConfig, config_path=str(config_path), args=[]))
+    return draccus.encode(draccus.parse(TrainPipelineConfig, config_path=str(config_path), args=list(args)))
+
+
+# lerobot-train flags the pipelines set themselves, with what to use instead.
+PIPELINE_OWNED_FLAGS = {
+    "--steps": "the pipeline's --training_steps (make demo) or --steps_growth (make study)",
+    "--seed": "the config's seed, or --training_seeds (make study)",
+    "--output_dir": "the pipeline's --output_dir",
+    "--dataset": "the pipeline's --num_episodes (make demo) or --demos (make study)",
+    "--resume": "nothing: an interrupted run resumes by itself",
+    "--config_path": "the pipeline's --config_dir",
+    "--policy.type": "another model's flag (--sarnn_flag or --tairnn_flag)",
+}
+
+
+def check_train_flags(config_path: Path, given: Sequence[tuple[str, str]]) -> tuple[str, ...]:
+    """The lerobot-train flags of `given`, (pipeline option, flag) pairs such as ("--tairnn_flag",
+    "--policy.point_temperature=0.01"), with a leading `--` added where missing, after checking that
+    lerobot-train accepts them on top of `config_path`.
+
+    Raises ValueError naming the option, the flag and the fix for a setting the pipeline sets itself, a flag
+    without a value, a flag lerobot-train does not know, or a value it cannot parse."""
+    flags = []
+    for option, flag in given:
+        flag = flag if flag.startswith("--") else f"--{flag}"
+        name = flag.split("=", 1)[0]
+        for owned, instead in PIPELINE_OWNED_FLAGS.items():
+            if name == owned or name.startswith(owned + "."):
+                raise ValueError(f"{option}={flag}: the pipeline sets {owned} itself; use {instead}")
+        if "=" not in flag:
+            raise ValueError(f"{option}={flag}: give the value as {option}={name}=<value>")
+        flags.append(flag)
+    if not flags:
+        return ()
+    shown = " ".join(f"{option}={flag}" for (option, _), flag in zip(given, flags, strict=True))
+    usage = io.StringIO()
+    try:
+        # draccus reports an unknown flag through argparse: a usage screen on stderr and SystemExit.
+        with contextlib.redirect_stderr(usage):
+            resolved_train_config(config_path, flags)
+    except SystemExit:
+        reason = usage.getvalue().strip().splitlines()[-1].split("error: ", 1)[-1]
+        raise ValueError(
+            f"lerobot-train rejects {shown} on top of {config_path}: {reason} (`lerobot-train --help` "
+            "lists its flags)"
+        ) from None
+    except Exception as err:  # draccus' DecodingError: a value of the wrong type
+        reason = " ".join(str(err).split())
+        raise ValueError(f"lerobot-train cannot parse {shown} on top of {config_path}: {reason}") from None
+    return tuple(flags)
 
 
 def config_differences(
@@ -102,14 +157,14 @@ def config_differences(
 ) -> list[str]:
     """`key: saved -> wanted` for every setting the run's saved train_config.json holds with another value.
 
-    Settings left unset in `wanted` (filled in at training time, such as the features) are not compared. A
+    Settings `wanted` leaves unset that lerobot-train fills in (FILLED_AT_TRAINING) are not compared. A
     setting the run does not know (it was trained by an older version) is compared with its default in
     `defaults`, what the older version did: only a value other than that default counts as a change.
     """
     differences = []
     for key, value in wanted.items():
         name = f"{prefix}{key}"
-        if (not prefix and key in JOB_KEYS) or value is None:
+        if (not prefix and key in JOB_KEYS) or (value is None and name in FILLED_AT_TRAINING):
             continue
         default = (defaults or {}).get(key)
         if key not in saved:
@@ -181,14 +236,19 @@ def dataset_change(train_dir: Path, data_root: Path) -> str | None:
 
 
 def changed_settings(
-    train_dir: Path, config_path: Path, steps: int | None = None, seed: int | None = None
+    train_dir: Path,
+    config_path: Path,
+    steps: int | None = None,
+    seed: int | None = None,
+    extra_args: Sequence[str] = (),
 ) -> list[str]:
-    """What `config_path` (with `steps` and `seed` in place of its own, when given) now sets differently from
-    what the run at `train_dir` was trained with (empty when it has no checkpoint yet)."""
+    """What `config_path` with the lerobot-train flags `extra_args` (and `steps` and `seed` in place of its
+    own, when given) now sets differently from what the run at `train_dir` was trained with (empty when it has
+    no checkpoint yet)."""
     if last_checkpoint_step(train_dir) is None:
         return []
     saved = json.loads((checkpoint_path(train_dir) / "train_config.json").read_text())
-    wanted = resolved_train_config(config_path)
+    wanted = resolved_train_config(config_path, extra_args)
     if steps is not None:
         wanted["steps"] = steps
     if seed is not None:
@@ -201,7 +261,8 @@ def changed_settings(
 @dataclass
 class TrainJob:
     """One lerobot-train run: `model` trained on the dataset at `data_root` into `train_dir`, for `steps`
-    optimiser steps with training seed `seed` (None: what the config sets)."""
+    optimiser steps with training seed `seed` (None: what the config sets), with the lerobot-train flags
+    `extra_args` on top of the config (`check_train_flags` checks them)."""
 
     label = "training"  # how `run_side_by_side` names the run and counts its progress
     unit = "step"
@@ -213,6 +274,7 @@ class TrainJob:
     repo_id: str
     steps: int | None = None
     seed: int | None = None
+    extra_args: tuple[str, ...] = ()
 
     @property
     def name(self) -> str:
@@ -230,6 +292,7 @@ class TrainJob:
     @property
     def settings_source(self) -> str:
         flags = [f"--{k}={v}" for k, v in (("steps", self.steps), ("seed", self.seed)) if v is not None]
+        flags += self.extra_args
         return f"{self.config_path}" + (f" with {' '.join(flags)}" if flags else "")
 
     def reuse_problem(self) -> str | None:
@@ -237,13 +300,13 @@ class TrainJob:
         or when there is none): other settings than the config (and `steps`, `seed`) ask for, or another recording of
         the data."""
         train_dir = Path(self.train_dir)
-        differences = changed_settings(train_dir, self.config_path, self.steps, self.seed)
+        differences = changed_settings(train_dir, self.config_path, self.steps, self.seed, self.extra_args)
         if differences:
             return (
                 f"{train_dir} was trained with other settings than {self.settings_source} asks for ("
                 + "; ".join(differences)
                 + f"). Delete {train_dir} to train {self.model} again with the new settings (or pass "
-                "--force, which redoes every stage), or restore the config to reuse the run."
+                "--force, which redoes every stage), or restore the config and flags to reuse the run."
             )
         changed = dataset_change(train_dir, self.data_root)
         if changed:
@@ -286,6 +349,7 @@ class TrainJob:
             f"--output_dir={train_dir}",
             *([f"--steps={self.steps}"] if self.steps is not None else []),
             *([f"--seed={self.seed}"] if self.seed is not None else []),
+            *self.extra_args,
         ]
 
 

@@ -37,10 +37,17 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
         "--training_steps=2",  # the tiny configs say 3
         "--levels",
         "paper",
+        "--train_flag=--policy.attention_loss_warmup_steps=1",
+        "--tairnn_flag",
+        "policy.point_temperature=0.01",
     ]
     main(args)
     report = (out / "report.md").read_text()
     assert "Table I" in report and "SARNN" in report and "TAIRNN" in report
+    assert (
+        "flags beyond the config: `--policy.attention_loss_warmup_steps=1 --policy.point_temperature=0.01`"
+        in report
+    )
     assert "Static points" in report  # the attention-spread table of both models
     for model in ("sarnn", "tairnn"):
         table = json.loads((out / model / "table1.json").read_text())
@@ -66,6 +73,19 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
     assert all(rerun[name]["status"] == "reused" for name in rerun if name in stages and name != "report")
     trained = json.loads((checkpoint.parent / "train_config.json").read_text())
     assert trained["steps"] == 2
+    # the flags reached each model's lerobot-train, and only the model they were given for
+    assert trained["policy"]["point_temperature"] == 0.01
+    assert trained["policy"]["attention_loss_warmup_steps"] == 1
+    sarnn = json.loads(
+        (
+            out / "train" / "sarnn" / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
+        ).read_text()
+    )
+    assert sarnn["policy"]["attention_loss_warmup_steps"] == 1 and "point_temperature" not in sarnn["policy"]
+    # a rerun without a flag the run was trained with stops, naming the setting, and keeps the run
+    with pytest.raises(ValueError, match="point_temperature: 0.01 -> null"):
+        main([a for a in args if a != "policy.point_temperature=0.01" and a != "--tairnn_flag"])
+    assert checkpoint.stat().st_mtime == mtime
     # without the override the configs ask for 3 steps: the finished run is neither reused nor overwritten
     with pytest.raises(ValueError, match="steps"):
         main([a for a in args if not a.startswith("--training_steps")])

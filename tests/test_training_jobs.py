@@ -13,6 +13,7 @@ from gym_forceps.hashes import code_sha256, constants_sha256, scene_sha256
 from lerobot_tairnn import training_jobs
 from lerobot_tairnn.training_jobs import (
     TrainJob,
+    check_train_flags,
     dataset_fingerprint,
     read_progress,
     resolved_train_config,
@@ -397,6 +398,51 @@ def test_the_study_command_passes_the_training_seeds(monkeypatch, tmp_path):
     )
     study.main(["--demos", "15", "--training_seeds", "1000", "2000", "--output_dir", str(tmp_path)])
     assert captured["args"][0] == tmp_path and captured["args"][1] == [15]
-    assert captured["args"][-1] == [1000, 2000]
-    study.main(["--output_dir", str(tmp_path)])
-    assert captured["args"][-1] is None  # the configs' own seed
+    assert captured["args"][-2] == [1000, 2000]
+    assert captured["args"][-1] == {"sarnn": (), "tairnn": ()}
+    study.main(["--output_dir", str(tmp_path), "--tairnn_flag=--policy.point_temperature=0.01"])
+    assert captured["args"][-2] is None  # the configs' own seed
+    assert captured["args"][-1] == {"sarnn": (), "tairnn": ("--policy.point_temperature=0.01",)}
+    with pytest.raises(SystemExit):  # a usage error, before anything runs
+        study.main(["--output_dir", str(tmp_path / "new"), "--sarnn_flag=--policy.point_temperature=0.01"])
+    assert not (tmp_path / "new").exists()
+
+
+def test_pipeline_train_flags_are_checked_against_lerobot_train_before_anything_runs():
+    config_path = CONFIGS / "train_tairnn_quick.json"
+    given = [("--tairnn_flag", "policy.point_temperature=0.01"), ("--train_flag", "--policy.hidden_dim=32")]
+    assert check_train_flags(config_path, given) == (
+        "--policy.point_temperature=0.01",
+        "--policy.hidden_dim=32",
+    )
+    assert check_train_flags(config_path, []) == ()
+    refused = {
+        "--steps=5": "the pipeline sets --steps itself; use the pipeline's --training_steps",
+        "--dataset.root=/elsewhere": "the pipeline sets --dataset itself",
+        "--policy.type=sarnn": "the pipeline sets --policy.type itself",
+        "--policy.detach_attention_targets": "give the value as --tairnn_flag=--policy.detach_attention_targets=",
+        "--policy.no_such_field=1": "lerobot-train rejects --tairnn_flag=--policy.no_such_field=1 on top of .*"
+        "unrecognized arguments",
+        "--policy.point_temperature=warm": "lerobot-train cannot parse --tairnn_flag=--policy.point_temperature"
+        "=warm .*Couldn't parse 'warm' into a float",
+    }
+    for flag, message in refused.items():
+        with pytest.raises(ValueError, match=message):
+            check_train_flags(config_path, [("--tairnn_flag", flag)])
+
+
+def test_a_run_with_flags_gets_them_and_is_reused_only_with_the_same_flags(tmp_path):
+    config_path = CONFIGS / "train_tairnn_quick.json"
+    flags = ("--policy.point_temperature=0.01",)
+    data = tmp_path / "data"
+    fake_dataset(data, frames=140)
+    job = TrainJob("tairnn", data, tmp_path / "train" / "tairnn", config_path, "local/x", extra_args=flags)
+    assert job.command()[-1] == "--policy.point_temperature=0.01"
+    fake_finished_run(job.train_dir, resolved_train_config(config_path, flags))
+    assert job.command() is None
+    without = TrainJob("tairnn", data, job.train_dir, config_path, "local/x")
+    with pytest.raises(
+        ValueError, match=r"policy\.point_temperature: 0\.01 -> null.*restore the config and flags"
+    ):
+        without.command()
+    assert (job.train_dir / "checkpoints" / "last" / "pretrained_model" / "config.json").is_file()
