@@ -297,7 +297,7 @@ class TrainJob:
 
     def reuse_problem(self) -> str | None:
         """Why the run already at `train_dir` must not be reused or resumed, with the fix (None when it may,
-        or when there is none): other settings than the config (and `steps`, `seed`) ask for, or another recording of
+        or when there is none): other settings than the config (with `steps`, `seed` and `extra_args`) asks for, or another recording of
         the data."""
         train_dir = Path(self.train_dir)
         differences = changed_settings(train_dir, self.config_path, self.steps, self.seed, self.extra_args)
