@@ -24,6 +24,11 @@ class AugmentationConfig:
         state_noise_in_attention: the attention generator sees the noisy state too. Only TAIRNN's attention
             reads the state (its queries come from the end-effector position); False gives it the measured
             state, as at evaluation, and keeps the noise on the LSTM's state input.
+        point_noise_std: std of Gaussian noise on the attention points the LSTM reads (x and y as fractions
+            of the image), drawn afresh per frame. The attention-point loss keeps the clean points as its
+            targets. The LSTM learns where to go from where the points lie, and 15 demonstrations give it 15
+            sphere positions to learn that from. Noise on the points asks it for the same action from nearby
+            points, as the state noise does for nearby states. 0 (off) is the default.
     """
 
     enable: bool = True
@@ -35,6 +40,13 @@ class AugmentationConfig:
     erasing_prob: float = 0.3
     state_noise_std: float = 0.2
     state_noise_in_attention: bool = True
+    point_noise_std: float = 0.0
+
+    def __post_init__(self):
+        if self.point_noise_std < 0:
+            raise ValueError(
+                f"--policy.augmentation.point_noise_std must be 0 or more, got {self.point_noise_std}"
+            )
 
 
 def _uniform(n: int, low: float, high: float, like: Tensor) -> Tensor:

@@ -395,12 +395,15 @@ class PredictiveRNN(nn.Module):
         )
         points = points_valid.new_zeros(batch, steps, *points_valid.shape[1:])
         points[input_valid] = points_valid
+        lstm_points = points
+        if cfg.augmentation.enable and cfg.augmentation.point_noise_std > 0:
+            lstm_points = points + torch.randn_like(points) * cfg.augmentation.point_noise_std
 
         hidden = None
         first = int(input_valid.float().argmax(dim=1).min())  # skip leading steps padded in every row
         predicted_actions, predicted_points = [], []
         for t in range(first, steps):
-            action, next_points, (h, c) = self.step(points[:, t], input_states[:, t], hidden)
+            action, next_points, (h, c) = self.step(lstm_points[:, t], input_states[:, t], hidden)
             # Zero the state through padding so each row's recurrence starts at its episode start.
             keep = input_valid[:, t : t + 1].to(h.dtype)
             hidden = (h * keep, c * keep)

@@ -179,6 +179,47 @@ def test_state_noise_reaches_the_attention_only_when_asked(in_attention):
     assert not torch.allclose(torch.stack(seen["lstm"], dim=1), states[:, -len(seen["lstm"]) :])
 
 
+@pytest.mark.parametrize("name", MODELS)
+def test_point_noise_reaches_the_lstm_and_not_the_attention_targets(name):
+    # No other augmentation, so the generator's points are the same in both runs.
+    clean = AugmentationConfig(
+        brightness=0.0,
+        contrast=(1.0, 1.0),
+        saturation=(1.0, 1.0),
+        pixel_noise_std=0.0,
+        erasing_prob=0.0,
+        state_noise_std=0.0,
+    )
+    policy = make(name, sequence_length=8, attention_loss_warmup_steps=0, augmentation=clean)
+    seen = {}
+    attend, step = policy.model.attend, policy.model.step
+
+    def recording_attend(frames, states):
+        points, maps = attend(frames, states)
+        seen.setdefault("generated", []).append(points.detach().clone())
+        return points, maps
+
+    def recording_step(points, states, hidden):
+        seen.setdefault("lstm", []).append(points.detach().clone())
+        return step(points, states, hidden)
+
+    policy.model.attend, policy.model.step = recording_attend, recording_step
+    inputs = loss_inputs(policy)
+    torch.manual_seed(0)
+    quiet = policy.model.loss(*inputs)
+    quiet_lstm = torch.stack(seen.pop("lstm"), dim=1)
+    policy.config.augmentation.point_noise_std = 0.05
+    torch.manual_seed(0)
+    noisy = policy.model.loss(*inputs)
+    noisy_lstm = torch.stack(seen.pop("lstm"), dim=1)
+    assert torch.allclose(seen["generated"][0], seen["generated"][1])
+    assert 0.02 < (noisy_lstm - quiet_lstm).std() < 0.08
+    # The point head's targets are the clean points: only what the LSTM read (and so predicted) moved.
+    assert not torch.isclose(noisy["attention_loss"], quiet["attention_loss"])
+    with pytest.raises(ValueError, match="point_noise_std"):
+        AugmentationConfig(point_noise_std=-0.1)
+
+
 def loss_inputs(policy, batch=None):
     """`PredictiveRNN.loss` arguments for a training batch, attention weight 1."""
     batch = training_batch(policy) if batch is None else batch
