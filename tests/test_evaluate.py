@@ -423,3 +423,49 @@ def test_evaluator_loop_on_real_env(tmp_path):
             assert str(npz["area"]) == area
     info = json.loads((tmp_path / "run_info.json").read_text())
     assert info["trials_per_s"] > 0
+
+
+def test_closest_approach_script_gives_the_offset_at_each_trials_minimum(tmp_path, capsys, monkeypatch):
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "scripts" / "closest_approach.py"
+    spec = importlib.util.spec_from_file_location("closest_approach", path)
+    closest_approach = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(closest_approach)
+
+    def trial(area, tips, steps_to_min, in_view):
+        return {
+            "area": area,
+            "sphere_position_m": [0.0, 0.05, 0.01],
+            "initial_tool_tip_m": [0.0, 0.0, 0.05],
+            "tool_tip_m": tips,
+            "steps_to_min": steps_to_min,
+            "min_distance_mm": 7.0,
+            "tool_in_view": in_view,
+        }
+
+    trials = [  # area III stops 20 and 10 mm short along y; the second trial lost the tool from view first
+        trial("III", [[0.0, 0.02, 0.01], [0.0, 0.03, 0.01], [0.0, 0.0, 0.05]], 2, [True, True, True]),
+        trial("III", [[0.0, 0.04, 0.01], [0.0, 0.0, 0.05], [0.0, 0.0, 0.05]], 1, [False, True, True]),
+        trial("I", [[0.01, 0.05, 0.01]], 0, [False]),  # never closer than its start: the start pose counts
+    ]
+    summary = closest_approach.closest_offsets(trials)
+    assert list(summary) == ["I", "III"]
+    assert summary["III"]["offset_mm"] == pytest.approx([0.0, -15.0, 0.0])
+    assert summary["III"]["abs_offset_mm"] == pytest.approx([0.0, 15.0, 0.0])
+    assert summary["III"]["out_of_view_before_min"] == 1
+    assert summary["I"]["offset_mm"] == pytest.approx([0.0, -50.0, 40.0])
+    assert summary["I"]["out_of_view_before_min"] == 0
+
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "table1.json").write_text(json.dumps({"model": "tairnn", "trials": trials}))
+    monkeypatch.setattr(sys, "argv", ["closest_approach.py", str(tmp_path / "run")])
+    closest_approach.main()
+    assert (
+        "| III | 2 | 7.00 mm | +0.0 / -15.0 / +0.0 mm | 0.0 / 15.0 / 0.0 mm | 1 |" in capsys.readouterr().out
+    )
+    with pytest.raises(SystemExit, match="no table1.json"):
+        monkeypatch.setattr(sys, "argv", ["closest_approach.py", str(tmp_path)])
+        closest_approach.main()

@@ -1,0 +1,70 @@
+"""Where the tool tip is when it comes closest to the sphere, per initial area, from lerobot-tairnn-eval runs.
+
+Prints, per area, the mean minimum distance and the mean offset of the tool tip from the sphere's start
+position at the step of that minimum, in mm, in the robot base frame: +x is image right, +y the far side of
+the mat (the top of the image), +z up. The mean of |offset| per axis follows, and how many trials had the tool
+out of the camera's view at some step before the minimum. A negative y in the top areas II and III means the
+tool stopped short of the sphere, on the camera's side of it.
+
+    python scripts/closest_approach.py outputs/demo/sarnn outputs/demo/tairnn
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_tairnn.trial_stats import AREAS
+
+
+def closest_offsets(trials: list[dict]) -> dict[str, dict]:
+    """Per area: n, mean minimum distance (mm), mean and mean absolute tip-minus-sphere offset (mm, xyz) at
+    each trial's closest step, and how many trials lost the tool from view before it."""
+    rows: dict[str, list] = {}
+    for trial in trials:
+        step = trial["steps_to_min"]  # 0: it never got closer than its start pose
+        tip = np.array(trial["tool_tip_m"][step - 1] if step else trial["initial_tool_tip_m"])
+        offset_mm = (tip - np.array(trial["sphere_position_m"])) * 1000
+        out_of_view = not all(trial["tool_in_view"][: max(step, 0)])
+        rows.setdefault(trial["area"], []).append((trial["min_distance_mm"], offset_mm, out_of_view))
+    summary = {}
+    for area in sorted(rows, key=lambda a: AREAS.index(a) if a in AREAS else len(AREAS)):
+        distances, offsets, out = zip(*rows[area], strict=True)
+        offsets = np.stack(offsets)
+        summary[area] = {
+            "n": len(distances),
+            "min_distance_mm": float(np.mean(distances)),
+            "offset_mm": offsets.mean(0).tolist(),
+            "abs_offset_mm": np.abs(offsets).mean(0).tolist(),
+            "out_of_view_before_min": int(sum(out)),
+        }
+    return summary
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("eval_dirs", nargs="+", type=Path, help="folders holding a table1.json")
+    for eval_dir in parser.parse_args().eval_dirs:
+        path = eval_dir / "table1.json"
+        if not path.is_file():
+            raise SystemExit(f"{eval_dir}: no table1.json; give folders lerobot-tairnn-eval wrote")
+        table = json.loads(path.read_text())
+        print(f"{eval_dir} ({table.get('model')}, {table.get('distractors')})")
+        print(
+            "| Area | n | Min. distance | Offset x / y / z at the minimum | Mean abs. offset | Out of view before |"
+        )
+        print("|---|---|---|---|---|---|")
+        for area, s in closest_offsets(table["trials"]).items():
+            offset = " / ".join(f"{v:+.1f}" for v in s["offset_mm"])
+            absolute = " / ".join(f"{v:.1f}" for v in s["abs_offset_mm"])
+            print(
+                f"| {area} | {s['n']} | {s['min_distance_mm']:.2f} mm | {offset} mm | {absolute} mm | "
+                f"{s['out_of_view_before_min']} |"
+            )
+
+
+if __name__ == "__main__":
+    main()
