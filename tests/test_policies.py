@@ -4,6 +4,7 @@ import pytest
 import torch
 from lerobot.configs import FeatureType, PolicyFeature
 
+from lerobot_tairnn import predictive_rnn
 from lerobot_tairnn.augment import AugmentationConfig
 from lerobot_tairnn.policies.sarnn import SARNNConfig, SARNNPolicy, make_sarnn_pre_post_processors
 from lerobot_tairnn.policies.tairnn import TAIRNNConfig, TAIRNNPolicy, make_tairnn_pre_post_processors
@@ -180,16 +181,10 @@ def test_state_noise_reaches_the_attention_only_when_asked(in_attention):
 
 
 @pytest.mark.parametrize("name", MODELS)
-def test_point_noise_reaches_the_lstm_and_not_the_attention_targets(name):
+def test_point_noise_reaches_the_lstm_and_not_the_attention_targets(name, monkeypatch):
     # No other augmentation, so the generator's points are the same in both runs.
-    clean = AugmentationConfig(
-        brightness=0.0,
-        contrast=(1.0, 1.0),
-        saturation=(1.0, 1.0),
-        pixel_noise_std=0.0,
-        erasing_prob=0.0,
-        state_noise_std=0.0,
-    )
+    monkeypatch.setattr(predictive_rnn, "augment_images", lambda frames, config: frames)
+    clean = AugmentationConfig(state_noise_std=0.0)
     policy = make(name, sequence_length=8, attention_loss_warmup_steps=0, augmentation=clean)
     seen = {}
     attend, step = policy.model.attend, policy.model.step
