@@ -3,7 +3,7 @@
 Prints, per area, the mean minimum distance and the mean offset of the tool tip from the sphere's start
 position at the step of that minimum, in mm, in the robot base frame: +x is image right, +y the far side of
 the mat (the top of the image), +z up. The mean of |offset| per axis follows, and how many trials had the tool
-out of the camera's view at some step before the minimum. A negative y in the top areas II and III means the
+out of the camera's view at some step up to the minimum. A negative y in the top areas II and III means the
 tool stopped short of the sphere, on the camera's side of it.
 
     python scripts/closest_approach.py outputs/demo/sarnn outputs/demo/tairnn
@@ -20,16 +20,16 @@ from lerobot_tairnn.trial_stats import AREAS
 
 def closest_offsets(trials: list[dict]) -> dict[str, dict]:
     """Per area: n, mean minimum distance (mm), mean and mean absolute tip-minus-sphere offset (mm, xyz) at
-    each trial's closest step, and how many trials lost the tool from view before it."""
+    each trial's closest step, and how many trials lost the tool from view up to it."""
     rows: dict[str, list] = {}
     for trial in trials:
         step = trial["steps_to_min"]  # 0: it never got closer than its start pose
         tip = np.array(trial["tool_tip_m"][step - 1] if step else trial["initial_tool_tip_m"])
         offset_mm = (tip - np.array(trial["sphere_position_m"])) * 1000
-        out_of_view = not all(trial["tool_in_view"][: max(step, 0)])
+        out_of_view = not all(trial["tool_in_view"][:step])
         rows.setdefault(trial["area"], []).append((trial["min_distance_mm"], offset_mm, out_of_view))
     summary = {}
-    for area in sorted(rows, key=lambda a: AREAS.index(a) if a in AREAS else len(AREAS)):
+    for area in sorted(rows, key=AREAS.index):
         distances, offsets, out = zip(*rows[area], strict=True)
         offsets = np.stack(offsets)
         summary[area] = {
@@ -54,7 +54,7 @@ def main() -> None:
         table = json.loads(path.read_text())
         print(f"{eval_dir} ({table.get('model')}, {table.get('distractors')})")
         print(
-            "| Area | n | Min. distance | Offset x / y / z at the minimum | Mean abs. offset | Out of view before |"
+            "| Area | n | Min. distance | Offset x / y / z at the minimum | Mean abs. offset | Out of view by then |"
         )
         print("|---|---|---|---|---|---|")
         for area, s in closest_offsets(table["trials"]).items():

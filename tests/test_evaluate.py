@@ -169,15 +169,22 @@ def test_over_training_seeds_pools_runs_and_pairs_them_by_seed():
     assert trial_stats.over_training_seeds(twice)["difference"]["seeds"] == [2]  # seed 1 is ambiguous
 
 
-def test_seed_table_script_reads_the_seed_from_each_checkpoint(tmp_path, capsys, monkeypatch):
+def load_script(name: str):
+    """A module of scripts/ (not a package), loaded from its file."""
     import importlib.util
-    import sys
     from pathlib import Path
 
-    path = Path(__file__).parents[1] / "scripts" / "seed_table.py"
-    spec = importlib.util.spec_from_file_location("seed_table", path)
-    seed_table = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(seed_table)
+    path = Path(__file__).parents[1] / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_seed_table_script_reads_the_seed_from_each_checkpoint(tmp_path, capsys, monkeypatch):
+    import sys
+
+    seed_table = load_script("seed_table")
     dirs = []
     for model, seed, distance in (("sarnn", 1000, 9.0), ("tairnn", 1000, 12.0), ("tairnn", 2000, 10.0)):
         checkpoint = f"train/{model}-{seed}/pretrained_model"  # relative, as make study writes it
@@ -426,14 +433,9 @@ def test_evaluator_loop_on_real_env(tmp_path):
 
 
 def test_closest_approach_script_gives_the_offset_at_each_trials_minimum(tmp_path, capsys, monkeypatch):
-    import importlib.util
     import sys
-    from pathlib import Path
 
-    path = Path(__file__).parents[1] / "scripts" / "closest_approach.py"
-    spec = importlib.util.spec_from_file_location("closest_approach", path)
-    closest_approach = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(closest_approach)
+    closest_approach = load_script("closest_approach")
 
     def trial(area, tips, steps_to_min, in_view):
         return {
