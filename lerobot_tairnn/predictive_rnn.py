@@ -87,6 +87,13 @@ class PredictiveRNNConfig(PreTrainedConfig):
             network has to produce: a motion rather than a place. The measured pose is the sensor's, before
             state noise and input mixing, in training and at evaluation alike. Off by default: it ended 15-26
             mm further from the target on two TAIRNN seeds (docs/results.md).
+        lstm_tool_image_point: also feed the LSTM the tool tip's position projected into the image plane
+            (x / z and y / z of the end-effector position in the camera frame, from the same state the LSTM
+            reads). The attention points locate things in the image and the state locates the tool in the
+            robot's frame; relating the two takes the camera projection, which the LSTM would otherwise learn
+            from the demonstrations. Needs the camera pose, so TAIRNN only. Off by default: on three TAIRNN
+            training seeds it ended -2.8, +10.4 and +21.4 mm from the default's distance, with fewer points on
+            the sphere on all three (docs/results.md).
         ema_decay: keep an exponential moving average of the weights, updated after every optimiser step with
             this decay (0 turns it off; 0.99 averages over about the last 100 steps). The average is what acts:
             `select_action`, and `forward` in eval mode (lerobot-train's eval loss); training updates the raw
@@ -145,6 +152,7 @@ class PredictiveRNNConfig(PreTrainedConfig):
     augmentation: AugmentationConfig = field(default_factory=AugmentationConfig)
     input_mixing_ratio: float = 1.0
     residual_action: bool = False
+    lstm_tool_image_point: bool = False
     ema_decay: float = 0.0
 
     # Training preset.
@@ -321,7 +329,13 @@ class PredictiveRNN(nn.Module):
         self.image_encoder = ConvEncoder(
             config.encoder_channels, k, config.encoder_strides, config.encoder_padding_mode
         )
-        self.core = nn.LSTMCell(2 * k + state_dim, config.hidden_dim)
+        if config.lstm_tool_image_point and not hasattr(attention, "camera_transform"):
+            raise ValueError(
+                f"--policy.lstm_tool_image_point projects the tool tip into the image with the camera pose, "
+                f"which {config.type.upper()} does not use; use TAIRNN or set it to false."
+            )
+        tool_point_dim = 2 if config.lstm_tool_image_point else 0
+        self.core = nn.LSTMCell(2 * k + state_dim + tool_point_dim, config.hidden_dim)
         self.action_head = nn.Linear(config.hidden_dim, action_dim)
         self.point_head = nn.Linear(config.hidden_dim, 2 * k)
         self.heatmaps = HeatmapGenerator(*config.feature_map_shape, config.heatmap_size)
@@ -337,6 +351,11 @@ class PredictiveRNN(nn.Module):
     def end_effector_position(self, state: Tensor) -> Tensor:
         """The tool-tip position in the robot base frame (m), the first 3 values of a normalised state."""
         return self.state_scaler.to_raw(state)[..., :3]
+
+    def tool_image_point(self, state: Tensor) -> Tensor:
+        """The tool tip on the camera's normalised image plane, (x / z, y / z) in the camera frame."""
+        camera = self.attention.camera_transform(self.end_effector_position(state))
+        return camera[..., :2] / camera[..., 2:].clamp_min(1e-3)
 
     def attend(self, image: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
         """Attention points (N, k, 2) and maps (N, k, Hm, Wm) for frames and their normalised states."""
@@ -356,7 +375,10 @@ class PredictiveRNN(nn.Module):
         self, points: Tensor, state: Tensor, hidden: tuple[Tensor, Tensor] | None
     ) -> tuple[Tensor, tuple[Tensor, Tensor]]:
         """`step` without the point prediction, which only the training loss reads: -> (action, hidden)."""
-        h, c = self.core(torch.cat((points.flatten(1), state), dim=-1), hidden)
+        inputs = [points.flatten(1), state]
+        if self.config.lstm_tool_image_point:
+            inputs.append(self.tool_image_point(state))
+        h, c = self.core(torch.cat(inputs, dim=-1), hidden)
         return self.action_head(h), (h, c)
 
     def loss(

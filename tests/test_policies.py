@@ -75,6 +75,7 @@ def step_batch(batch_size=2, seed=0):
         ("sarnn", {"residual_action": True}),
         ("tairnn", {"ema_decay": 0.9}),
         ("sarnn", {"image_loss_frame_fraction": 0.25}),
+        ("tairnn", {"lstm_tool_image_point": True}),
     ],
 )
 def test_every_parameter_gets_a_gradient(name, overrides):
@@ -279,6 +280,33 @@ def test_attention_is_inspectable(name):
     assert maps.shape == (2, 6, 14, 14)
     assert torch.allclose(maps.sum(dim=(-1, -2)), torch.ones(2, 6), atol=1e-5)
     assert ((points >= 0) & (points <= 1)).all()
+
+
+def test_tool_image_point_is_the_tool_tip_projected_by_the_camera_pose():
+    policy = make("tairnn", lstm_tool_image_point=True).eval()
+    model = policy.model
+    # Points on the optical axis project to the image centre; the camera sits at (0, -0.13, 0.15) looking
+    # down and forward, its x axis along the base x axis.
+    axis = model.attention.camera_transform.camera_from_base_rotation[2]
+    on_axis = torch.tensor(CAMERA_POSE[:3]) + 0.12 * axis
+    right = on_axis + torch.tensor([0.012, 0.0, 0.0])
+    state = torch.zeros(2, 7)
+    state[:, :3] = torch.stack((on_axis, right))
+    point = model.tool_image_point(model.state_scaler.to_normalized(state))
+    assert torch.allclose(point, torch.tensor([[0.0, 0.0], [0.1, 0.0]]), atol=1e-5)
+    # The LSTM reads it as two inputs after the points and the state.
+    assert model.core.input_size == 2 * 6 + 7 + 2
+    points, normalized = torch.full((2, 6, 2), 0.5), model.state_scaler.to_normalized(state)
+    action, _ = model.act(points, normalized, None)
+    with torch.no_grad():
+        model.core.weight_ih[:, -2:] = 0
+    blind, _ = model.act(points, normalized, None)
+    assert not torch.allclose(action, blind)
+
+
+def test_tool_image_point_needs_tairnns_camera_pose():
+    with pytest.raises(ValueError, match="lstm_tool_image_point.*camera pose"):
+        make("sarnn", lstm_tool_image_point=True)
 
 
 def make_residual(name, **overrides):
