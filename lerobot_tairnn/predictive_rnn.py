@@ -92,8 +92,8 @@ class PredictiveRNNConfig(PreTrainedConfig):
             reads). The attention points locate things in the image and the state locates the tool in the
             robot's frame; relating the two takes the camera projection, which the LSTM would otherwise learn
             from the demonstrations. Needs the camera pose, so TAIRNN only. Off by default: on three TAIRNN
-            training seeds it ended -2.8, +10.4 and +21.4 mm from the default's distance, with fewer points on
-            the sphere on all three (docs/results.md).
+            training seeds it ended -2.8, +10.4 and +21.4 mm from the default's distance, and on all three its
+            points followed the sphere less (docs/results.md).
         ema_decay: keep an exponential moving average of the weights, updated after every optimiser step with
             this decay (0 turns it off; 0.99 averages over about the last 100 steps). The average is what acts:
             `select_action`, and `forward` in eval mode (lerobot-train's eval loss); training updates the raw
