@@ -34,6 +34,7 @@ from lerobot_tairnn.layers import (
     ImageDecoder,
     decoder_output_size,
     encoder_output_size,
+    expected_coordinates,
     in_float32,
     masked_mse,
     xavier_init,
@@ -78,6 +79,17 @@ class PredictiveRNNConfig(PreTrainedConfig):
         detach_attention_targets: stop the attention-point loss from moving the generator's own points
             (they become fixed targets for the point head). The reference does not detach; detaching removes
             the pull of that loss towards points that never move.
+        attention_spread_weight: weight of a penalty on attention points that barely move over the frames of
+            a training batch (0 turns it off). A point locked on a fixed spot (an image border, say) sits
+            there whatever the frame shows and tells the LSTM nothing; the penalty is
+            mean over the k points of max(0, attention_spread_floor - SD), the SD of each point's position
+            over every real frame of the batch (x and y together). It reads the centroids of the
+            generator's maps, which are the points themselves except for TAIRNN with a point_temperature,
+            where a saturated soft-argmax would pass no gradient back to the tokens away from its peak.
+        attention_spread_floor: the SD (on the [0, 1] image coordinates) below which a point is penalised.
+            Over the 15 demonstrations' frames the map centroids of TAIRNN's locked points (point_temperature
+            0.01, two seeds) spread 0.016-0.038, and those of its two seeds that ended 14-17 mm from the
+            target 0.029-0.34, all but one above 0.05.
         augmentation: input augmentation during training (see AugmentationConfig).
         input_mixing_ratio: closed-loop input x = r * measured + (1 - r) * previously predicted state
             (1.0: sensors only; the reference often uses 0.8).
@@ -147,6 +159,8 @@ class PredictiveRNNConfig(PreTrainedConfig):
     attention_loss_weight: float = 0.1
     attention_loss_warmup_steps: int = 1000
     detach_attention_targets: bool = False
+    attention_spread_weight: float = 0.0
+    attention_spread_floor: float = 0.05
 
     # Augmentation and closed loop.
     augmentation: AugmentationConfig = field(default_factory=AugmentationConfig)
@@ -175,6 +189,11 @@ class PredictiveRNNConfig(PreTrainedConfig):
             raise ValueError(
                 "image_loss_frame_fraction must be in (0, 1] (1 rebuilds every frame), got "
                 f"{self.image_loss_frame_fraction}"
+            )
+        if self.attention_spread_weight < 0 or self.attention_spread_floor <= 0:
+            raise ValueError(
+                "attention_spread_weight must be 0 or more (0 turns the penalty off) and attention_spread_floor "
+                f"positive, got {self.attention_spread_weight} and {self.attention_spread_floor}"
             )
         if not 0.0 <= self.input_mixing_ratio <= 1.0:
             raise ValueError(f"input_mixing_ratio must be in [0, 1], got {self.input_mixing_ratio}")
@@ -409,12 +428,17 @@ class PredictiveRNN(nn.Module):
                 attention_states = input_states
 
         # The encoders do not depend on the recurrence: run them once over every real frame of the batch.
+        spread_penalty = cfg.attention_spread_weight > 0
         points_valid = chunked(
-            lambda frames, frame_states: self.attend(frames, frame_states)[0],
+            lambda frames, frame_states: points_and_centroids(
+                *self.attend(frames, frame_states), spread_penalty
+            ),
             cfg.encoder_chunk_frames,
             input_frames,
             attention_states[input_valid],
         )
+        if spread_penalty:
+            points_valid, centroids = points_valid.chunk(2, dim=1)
         points = points_valid.new_zeros(batch, steps, *points_valid.shape[1:])
         points[input_valid] = points_valid
         lstm_points = points
@@ -468,12 +492,26 @@ class PredictiveRNN(nn.Module):
             + cfg.image_loss_weight * image_loss
             + attention_weight * attention_loss
         )
-        return {
-            "loss": total,
-            "state_loss": state_loss,
-            "image_loss": image_loss,
-            "attention_loss": attention_loss,
-        }
+        losses = {"state_loss": state_loss, "image_loss": image_loss, "attention_loss": attention_loss}
+        if spread_penalty:
+            losses["spread_loss"] = spread_shortfall(centroids, cfg.attention_spread_floor)
+            total = total + cfg.attention_spread_weight * losses["spread_loss"]
+        return {"loss": total, **losses}
+
+
+def points_and_centroids(points: Tensor, maps: Tensor, with_centroids: bool) -> Tensor:
+    """The attention points (N, k, 2), followed along dim 1 by the centroids of their maps if asked."""
+    return torch.cat((points, expected_coordinates(maps)), dim=1) if with_centroids else points
+
+
+@in_float32
+def spread_shortfall(points: Tensor, floor: float) -> Tensor:
+    """Mean over the k points (N, k, 2) of how far the SD of each one's position over the N frames falls
+    short of `floor` (0 for a point that moves enough)."""
+    if len(points) < 2:
+        return points.sum() * 0.0
+    spread = (points.var(dim=0, unbiased=False).sum(-1) + 1e-6).sqrt()
+    return torch.relu(floor - spread).mean()
 
 
 def s_curve(step: int, warmup_steps: int) -> float:

@@ -76,6 +76,7 @@ def step_batch(batch_size=2, seed=0):
         ("tairnn", {"ema_decay": 0.9}),
         ("sarnn", {"image_loss_frame_fraction": 0.25}),
         ("tairnn", {"lstm_tool_image_point": True}),
+        ("tairnn", {"point_temperature": 0.01, "attention_spread_weight": 1.0}),
     ],
 )
 def test_every_parameter_gets_a_gradient(name, overrides):
@@ -83,7 +84,8 @@ def test_every_parameter_gets_a_gradient(name, overrides):
     policy.train()
     loss, info = policy.forward(training_batch(policy))
     loss.backward()
-    assert set(info) == {"state_loss", "image_loss", "attention_loss"}
+    spread = {"spread_loss"} if overrides.get("attention_spread_weight") else set()
+    assert set(info) == {"state_loss", "image_loss", "attention_loss"} | spread
     trained = list(policy.get_optim_params())
     missing = [n for n, p in policy.model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
     assert not missing, missing
@@ -418,6 +420,60 @@ def test_image_loss_on_a_frame_subset_rebuilds_fewer_frames_and_estimates_the_fu
     assert len(set(draws)) > 1  # a fresh subset every step
     # Unbiased: the mean over draws approaches the loss over every frame.
     assert sum(draws) / len(draws) == pytest.approx(target, rel=0.02)
+
+
+def test_spread_shortfall_of_known_points():
+    # Point 0 sits still; point 1 jumps between x = 0 and x = 1 (SD 0.5, above any sensible floor).
+    points = torch.zeros(4, 2, 2)
+    points[:, 0] = torch.tensor([0.3, 0.6])
+    points[1::2, 1, 0] = 1.0
+    assert float(predictive_rnn.spread_shortfall(points, 0.05)) == pytest.approx(0.05 / 2, abs=1e-3)
+    points[1::2, 0, 1] += 0.02  # y moves by +-0.01: SD 0.01
+    assert float(predictive_rnn.spread_shortfall(points, 0.05)) == pytest.approx(0.04 / 2, abs=1e-3)
+    assert float(predictive_rnn.spread_shortfall(points[:1], 0.05)) == 0.0  # one frame has no spread
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_spread_penalty_moves_still_points_and_is_off_by_default(name):
+    inputs = None
+    for weight in (0.0, 1.0):
+        torch.manual_seed(0)
+        overrides = {"point_temperature": 0.01} if name == "tairnn" else {}
+        # A floor above the random-init spread of both models, so every point starts penalised.
+        policy = make(
+            name,
+            sequence_length=8,
+            augmentation=AugmentationConfig(enable=False),
+            attention_spread_weight=weight,
+            attention_spread_floor=0.5,
+            **overrides,
+        )
+        inputs = inputs or loss_inputs(policy)
+        with torch.no_grad():
+            losses = policy.model.loss(*inputs)
+        if weight == 0.0:
+            assert "spread_loss" not in losses
+            baseline = float(losses["loss"])
+            continue
+        total = losses["state_loss"] + 0.1 * losses["image_loss"] + losses["attention_loss"] * inputs[5]
+        assert float(losses["loss"] - total) == pytest.approx(float(losses["spread_loss"]), rel=1e-4)
+        assert float(total) == pytest.approx(baseline, rel=1e-5)  # the same model otherwise
+    # Trained on the penalty alone, the generator spreads its points (the map centroids) over the frames.
+    optimizer = torch.optim.Adam(policy.model.attention.parameters(), lr=1e-2)
+    before = float(losses["spread_loss"])
+    for _ in range(50):
+        optimizer.zero_grad()
+        policy.model.loss(*inputs)["spread_loss"].backward()
+        optimizer.step()
+    with torch.no_grad():
+        after = float(policy.model.loss(*inputs)["spread_loss"])
+    assert after < 0.5 * before
+
+
+def test_spread_penalty_weight_and_floor_are_checked():
+    for bad in ({"attention_spread_weight": -1.0}, {"attention_spread_floor": 0.0}):
+        with pytest.raises(ValueError, match="attention_spread_weight must be 0 or more"):
+            make("sarnn", **bad)
 
 
 def test_image_loss_frame_fraction_must_be_a_share():
