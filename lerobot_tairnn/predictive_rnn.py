@@ -83,13 +83,16 @@ class PredictiveRNNConfig(PreTrainedConfig):
             a training batch (0 turns it off). A point locked on a fixed spot (an image border, say) sits
             there whatever the frame shows and tells the LSTM nothing; the penalty is
             mean over the k points of max(0, attention_spread_floor - SD), the SD of each point's position
-            over every real frame of the batch (x and y together). It reads the centroids of the
-            generator's maps, which are the points themselves except for TAIRNN with a point_temperature,
-            where a saturated soft-argmax would pass no gradient back to the tokens away from its peak.
+            over every real frame of the batch (x and y together). Its gradient flows through the SD of the
+            centroids of the generator's maps, which are the points themselves except for TAIRNN with a
+            point_temperature, whose saturated soft-argmax passes almost no gradient back to the tokens
+            away from a map's peak: there the penalty shifts a still point's map mass with the frame, so that
+            its peak can follow.
         attention_spread_floor: the SD (on the [0, 1] image coordinates) below which a point is penalised.
-            Over the 15 demonstrations' frames the map centroids of TAIRNN's locked points (point_temperature
-            0.01, two seeds) spread 0.016-0.038, and those of its two seeds that ended 14-17 mm from the
-            target 0.029-0.34, all but one above 0.05.
+            On training batches (augmented) of the 15 demonstrations, TAIRNN's locked points
+            (point_temperature 0.01, two seeds) spread 0.004-0.033, and every point of its two seeds that
+            ended 14-17 mm from the target 0.088-0.29. The map centroids do not tell the two apart
+            (0.05-0.07 locked, 0.04-0.26 not), hence the measurement on the points.
         augmentation: input augmentation during training (see AugmentationConfig).
         input_mixing_ratio: closed-loop input x = r * measured + (1 - r) * previously predicted state
             (1.0: sensors only; the reference often uses 0.8).
@@ -494,7 +497,7 @@ class PredictiveRNN(nn.Module):
         )
         losses = {"state_loss": state_loss, "image_loss": image_loss, "attention_loss": attention_loss}
         if spread_penalty:
-            losses["spread_loss"] = spread_shortfall(centroids, cfg.attention_spread_floor)
+            losses["spread_loss"] = spread_shortfall(points_valid, cfg.attention_spread_floor, centroids)
             total = total + cfg.attention_spread_weight * losses["spread_loss"]
         return {"loss": total, **losses}
 
@@ -505,13 +508,21 @@ def points_and_centroids(points: Tensor, maps: Tensor, with_centroids: bool) -> 
 
 
 @in_float32
-def spread_shortfall(points: Tensor, floor: float) -> Tensor:
+def spread_shortfall(points: Tensor, floor: float, gradient_points: Tensor | None = None) -> Tensor:
     """Mean over the k points (N, k, 2) of how far the SD of each one's position over the N frames falls
-    short of `floor` (0 for a point that moves enough)."""
+    short of `floor` (0 for a point that moves enough). With `gradient_points` (N, k, 2) the shortfall is
+    still measured on `points`, but its gradient flows through the SD of `gradient_points` instead."""
     if len(points) < 2:
         return points.sum() * 0.0
-    spread = (points.var(dim=0, unbiased=False).sum(-1) + 1e-6).sqrt()
-    return torch.relu(floor - spread).mean()
+
+    def spread(p: Tensor) -> Tensor:
+        return (p.var(dim=0, unbiased=False).sum(-1) + 1e-6).sqrt()
+
+    measured = spread(points)
+    if gradient_points is not None:
+        pushed = spread(gradient_points)
+        measured = measured.detach() + pushed - pushed.detach()
+    return torch.relu(floor - measured).mean()
 
 
 def s_curve(step: int, warmup_steps: int) -> float:

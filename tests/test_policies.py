@@ -431,6 +431,12 @@ def test_spread_shortfall_of_known_points():
     points[1::2, 0, 1] += 0.02  # y moves by +-0.01: SD 0.01
     assert float(predictive_rnn.spread_shortfall(points, 0.05)) == pytest.approx(0.04 / 2, abs=1e-3)
     assert float(predictive_rnn.spread_shortfall(points[:1], 0.05)) == 0.0  # one frame has no spread
+    # Measured on the points, pushed through other points (the maps' centroids behind a saturated soft-argmax).
+    centroids = torch.rand(4, 2, 2, requires_grad=True)
+    shortfall = predictive_rnn.spread_shortfall(points, 0.05, centroids)
+    assert shortfall.item() == pytest.approx(0.04 / 2, abs=1e-3)
+    shortfall.backward()
+    assert centroids.grad[:, 0].abs().sum() > 0 and not centroids.grad[:, 1].any()  # only the still point
 
 
 @pytest.mark.parametrize("name", MODELS)
