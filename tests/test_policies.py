@@ -444,7 +444,9 @@ def test_spread_penalty_moves_still_points_and_is_off_by_default(name):
     inputs = None
     for weight in (0.0, 1.0):
         torch.manual_seed(0)
-        overrides = {"point_temperature": 0.01} if name == "tairnn" else {}
+        # SARNN's default temperature saturates the spatial softmax of random-init features, which leaves its
+        # points a gradient too faint for a short test; a warmer one keeps the same penalty and a usable push.
+        overrides = {"point_temperature": 0.01} if name == "tairnn" else {"spatial_softmax_temperature": 1.0}
         # A floor above the random-init spread of both models, so every point starts penalised.
         policy = make(
             name,
