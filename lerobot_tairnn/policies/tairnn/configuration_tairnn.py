@@ -56,7 +56,8 @@ class TAIRNNConfig(PredictiveRNNConfig):
             several and is pulled towards the image centre by mass spread over the image. None is the
             default: at 0.01 three training seeds of five gave TAIRNN's best runs on 15 demonstrations and
             two locked their points on fixed spots, one with detach_attention_targets (README, "More
-            attempts at 15 demonstrations").
+            attempts at 15 demonstrations"). With attention_spread_weight on as well, no point locked on five
+            seeds of five, but the mean did not move beyond the seeds' noise.
         point_temperature_warmup_steps: with a point_temperature, the training points move from the maps'
             centroids to the Spatial Soft-Argmax's along an S-curve over these optimiser steps (0: the
             soft-argmax from the first step). A soft-argmax that is saturated from the start passes
