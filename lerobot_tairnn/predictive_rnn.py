@@ -308,11 +308,15 @@ def amp_runs_natively(device: str | None) -> bool:
     return device != "cpu" or cpu_has_native_bf16()
 
 
-def chunked(fn, chunk: int, *tensors: Tensor) -> Tensor:
-    """fn(*tensors) computed over slices of `chunk` rows (all at once when chunk <= 0), concatenated."""
+def chunked(fn, chunk: int, *tensors: Tensor):
+    """fn(*tensors) computed over slices of `chunk` rows (all at once when chunk <= 0), concatenated; a tuple
+    of outputs comes back as a tuple, each one concatenated."""
     if chunk <= 0 or len(tensors[0]) <= chunk:
         return fn(*tensors)
-    return torch.cat([fn(*(t[i : i + chunk] for t in tensors)) for i in range(0, len(tensors[0]), chunk)])
+    parts = [fn(*(t[i : i + chunk] for t in tensors)) for i in range(0, len(tensors[0]), chunk)]
+    if isinstance(parts[0], tuple):
+        return tuple(torch.cat(outputs) for outputs in zip(*parts, strict=True))
+    return torch.cat(parts)
 
 
 class MinMaxScaler(nn.Module):
@@ -431,17 +435,9 @@ class PredictiveRNN(nn.Module):
                 attention_states = input_states
 
         # The encoders do not depend on the recurrence: run them once over every real frame of the batch.
-        spread_penalty = cfg.attention_spread_weight > 0
-        points_valid = chunked(
-            lambda frames, frame_states: points_and_centroids(
-                *self.attend(frames, frame_states), spread_penalty
-            ),
-            cfg.encoder_chunk_frames,
-            input_frames,
-            attention_states[input_valid],
+        points_valid, maps_valid = chunked(
+            self.attend, cfg.encoder_chunk_frames, input_frames, attention_states[input_valid]
         )
-        if spread_penalty:
-            points_valid, centroids = points_valid.chunk(2, dim=1)
         points = points_valid.new_zeros(batch, steps, *points_valid.shape[1:])
         points[input_valid] = points_valid
         lstm_points = points
@@ -496,15 +492,11 @@ class PredictiveRNN(nn.Module):
             + attention_weight * attention_loss
         )
         losses = {"state_loss": state_loss, "image_loss": image_loss, "attention_loss": attention_loss}
-        if spread_penalty:
+        if cfg.attention_spread_weight > 0:
+            centroids = expected_coordinates(maps_valid)
             losses["spread_loss"] = spread_shortfall(points_valid, cfg.attention_spread_floor, centroids)
             total = total + cfg.attention_spread_weight * losses["spread_loss"]
         return {"loss": total, **losses}
-
-
-def points_and_centroids(points: Tensor, maps: Tensor, with_centroids: bool) -> Tensor:
-    """The attention points (N, k, 2), followed along dim 1 by the centroids of their maps if asked."""
-    return torch.cat((points, expected_coordinates(maps)), dim=1) if with_centroids else points
 
 
 @in_float32
