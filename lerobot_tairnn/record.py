@@ -40,6 +40,7 @@ from pathlib import Path
 
 import draccus
 import numpy as np
+from gym_forceps.expert import APPROACH_STEPS, ScriptedExpert, validate_approach_steps
 from gym_forceps.tasks import TASK_DESCRIPTIONS
 from tqdm import tqdm
 
@@ -57,7 +58,10 @@ CHECKPOINT_DIR = ".recorder_checkpoint"
 DISTRACTOR_LEVELS = ("none", "paper", "strong")
 INITIAL_AREA_MODES = ("random", "cycle")
 # Values of env settings added after the first release, for datasets whose camera_info.json predates them.
-LEGACY_ENV_SETTINGS = {"initial_areas": "random", "approach_variation": 1.0}
+# The expert's phases after the approach take up to 119 control steps, and the pick-and-place task ends an
+# episode at 250.
+MAX_APPROACH_STEPS = 130
+LEGACY_ENV_SETTINGS = {"initial_areas": "random", "approach_variation": 1.0, "approach_steps": [28, 37]}
 
 
 @dataclass
@@ -122,10 +126,16 @@ class ExpertConfig:
             duration, sideways swing and curvature over their whole ranges (the default dataset); 0 gives
             every episode the same path shape from its start pose to the sphere. The spheres, start poses and
             the later phases do not change with it.
+        approach_steps: the range [low, high] of the approach's duration in control steps, drawn per
+            episode (the default, 28-37, is 1.6-2.1 s at 18 Hz). The grasp begins when the tool arrives, so
+            in a narrow range arriving and having moved for about 30 steps coincide in every episode; a wide
+            one, e.g. [20, 60], leaves arrival as the only cue for when the approach ends. The later
+            phases take up to 119 steps and an episode must end within the task's 250, so high <= 130.
     """
 
     right_side_bias: bool = False
     approach_variation: float = 1.0
+    approach_steps: tuple[int, int] = APPROACH_STEPS
 
 
 @dataclass
@@ -153,6 +163,15 @@ class RecordConfig:
             raise ValueError(
                 f"--expert.approach_variation must be in [0, 1] (1: the default recording), got "
                 f"{self.expert.approach_variation}"
+            )
+        try:
+            self.expert.approach_steps = validate_approach_steps(self.expert.approach_steps)
+        except ValueError as err:
+            raise ValueError(f"--expert.{err}, e.g. --expert.approach_steps='[20, 60]'") from None
+        if self.expert.approach_steps[1] > MAX_APPROACH_STEPS:
+            raise ValueError(
+                f"--expert.approach_steps={list(self.expert.approach_steps)} would run the episode past the "
+                f"task's 250 steps; keep high at {MAX_APPROACH_STEPS} or below"
             )
         if self.env.initial_areas not in INITIAL_AREA_MODES:
             raise ValueError(
@@ -205,6 +224,7 @@ def env_settings(cfg: RecordConfig) -> dict:
         "observation_width": cfg.env.observation_width,
         "right_side_bias": cfg.expert.right_side_bias,
         "approach_variation": cfg.expert.approach_variation,
+        "approach_steps": list(cfg.expert.approach_steps),
         "initial_areas": cfg.env.initial_areas,
     }
 
@@ -219,6 +239,13 @@ RECORDER_DATA_FUNCTIONS = (
     "run_expert_episode",
     "_successful_episode",
 )
+# Recorder hashes of earlier versions whose default recordings are the installed one's (see
+# gym_forceps.hashes.EQUIVALENT_HASHES). Old hash -> what changed.
+EQUIVALENT_RECORDER_SHA256 = {
+    "f804b2ba5a1d2fb6fb4735e6837cef0fea5c3e63c6e36d5b8ff41f2bac41efba": (
+        "2026-12-21, --expert.approach_steps (default 28-37 steps, the range the expert drew from before)"
+    ),
+}
 RECORDER_PART = f"the recorder (lerobot_tairnn/record.py: {', '.join(RECORDER_DATA_FUNCTIONS)})"
 
 
@@ -254,7 +281,7 @@ def simulation_mismatch(root: Path) -> str | None:
     installed = recorder_sha256()
     if stored is None:
         absent_parts.append(RECORDER_PART)
-    elif stored != installed:
+    elif stored != installed and stored not in EQUIVALENT_RECORDER_SHA256:
         differing.append(f"{RECORDER_PART} (recorder_sha256 {stored[:12]}..., installed {installed[:12]}...)")
     if absent_parts:
         logger.warning(
@@ -302,16 +329,19 @@ def run_expert_episode(
     on_step=None,
     initial_area: str | None = None,
     approach_variation: float = 1.0,
+    approach_steps: tuple[int, int] = APPROACH_STEPS,
 ) -> tuple[list[dict], bool]:
     """Roll out the scripted expert once; returns (frames, success).
 
     A frame is {"observation.image", "observation.state", "action"}: the observation the expert saw and
     the 7-D pose it commanded next. `initial_area` None lets the env draw the area from `seed`.
     """
-    from gym_forceps.expert import ScriptedExpert
-
     expert = ScriptedExpert(
-        env.unwrapped, seed=seed, right_side_bias=right_side_bias, approach_variation=approach_variation
+        env.unwrapped,
+        seed=seed,
+        right_side_bias=right_side_bias,
+        approach_variation=approach_variation,
+        approach_steps=approach_steps,
     )
     options = None if initial_area is None else {"initial_area": initial_area}
     obs, info = env.reset(seed=seed, options=options)
@@ -715,6 +745,7 @@ def _successful_episode(env, cfg: RecordConfig, episode_index: int, bar, frames_
             on_step=on_step,
             initial_area=episode_area(cfg.env.initial_areas, episode_index),
             approach_variation=cfg.expert.approach_variation,
+            approach_steps=cfg.expert.approach_steps,
         )
         if success:
             return frames, seed, skipped

@@ -336,3 +336,20 @@ def test_the_code_hash_follows_the_code_not_its_comments_or_docstrings(tmp_path,
     assert hashes.code_sha256() == installed
     expert.write_text(source + "\nAPPROACH_SPEED_SCALE = 1.01\n")
     assert hashes.code_sha256() != installed
+
+
+def test_a_hash_listed_as_equivalent_counts_as_the_installed_one(monkeypatch):
+    from gym_forceps import hashes
+
+    installed = hashes.simulation_hashes()
+    assert hashes.compare_hashes(installed) == ([], [])
+    for key, versions in hashes.EQUIVALENT_HASHES.items():
+        assert key in hashes.HASHED_PARTS and installed[key] not in versions
+    older = {**installed, "code_sha256": "a" * 64}
+    differing, _ = hashes.compare_hashes(older)
+    assert len(differing) == 1 and "the simulation and expert code" in differing[0]
+    monkeypatch.setitem(hashes.EQUIVALENT_HASHES, "code_sha256", {"a" * 64: "an added option"})
+    assert hashes.compare_hashes(older) == ([], [])
+    assert hashes.compare_hashes({**older, "scene_sha256": "a" * 64})[
+        0
+    ]  # only for the key it is listed under

@@ -228,6 +228,38 @@ def test_seed_table_script_reads_the_seed_from_each_checkpoint(tmp_path, capsys,
         seed_table.main()
 
 
+def test_closest_approach_finds_where_the_tool_first_rests():
+    closest_approach = load_script("closest_approach")
+    sphere = np.array([0.0, 0.1, 0.0])
+
+    def trial(speeds_mm):  # the tool moves along +y towards the sphere, from 60 mm short of it
+        y = 0.04 + np.cumsum(speeds_mm) / 1000
+        tips = [[0.0, v, 0.0] for v in y]
+        distance = [abs(0.1 - v) * 1000 for v in y]
+        best = int(np.argmin(distance))
+        return {
+            "area": "II",
+            "initial_tool_tip_m": [0.0, 0.04, 0.0],
+            "tool_tip_m": tips,
+            "distance_mm": distance,
+            "min_distance_mm": distance[best],
+            "steps_to_min": best + 1,
+            "sphere_position_m": sphere.tolist(),
+            "tool_in_view": [True] * len(tips),
+        }
+
+    # Slow steps at the start do not count as rest; 2 mm a step up to step 20 leaves the tool 29.5 mm short,
+    # and the 3-step average first falls under 0.6 mm at step 22.
+    stops_short = trial([0.1] * 5 + [2.0] * 15 + [0.0] * 80)
+    assert closest_approach.first_rest(stops_short) == (22, pytest.approx(29.5))
+    reaches = trial([0.5] * 4 + [1.0] * 96)  # at the sphere at step 62, and on past it without resting
+    assert closest_approach.first_rest(reaches) == (100, pytest.approx(38.0))
+    summary = closest_approach.closest_offsets([stops_short, reaches])["II"]
+    assert summary["first_rest_step"] == pytest.approx(61.0)
+    assert summary["distance_at_first_rest_mm"] == pytest.approx((29.5 + 38.0) / 2)
+    assert summary["offset_mm"][1] == pytest.approx(-29.5 / 2, abs=1e-6)
+
+
 def test_trial_seeds_are_model_independent_and_distinct():
     a = evaluate.trial_specs(3, seed=0)
     b = evaluate.trial_specs(3, seed=0)
@@ -443,6 +475,9 @@ def test_closest_approach_script_gives_the_offset_at_each_trials_minimum(tmp_pat
             "sphere_position_m": [0.0, 0.05, 0.01],
             "initial_tool_tip_m": [0.0, 0.0, 0.05],
             "tool_tip_m": tips,
+            "distance_mm": [
+                float(np.linalg.norm(np.subtract(tip, [0.0, 0.05, 0.01]))) * 1000 for tip in tips
+            ],
             "steps_to_min": steps_to_min,
             "min_distance_mm": 7.0,
             "tool_in_view": in_view,

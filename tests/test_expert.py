@@ -8,7 +8,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from gym_forceps import constants as C  # noqa: E402
 from gym_forceps.env import ForcepsEnv  # noqa: E402
-from gym_forceps.expert import PHASES, ScriptedExpert, bezier, min_jerk  # noqa: E402
+from gym_forceps.expert import APPROACH_STEPS, PHASES, ScriptedExpert, bezier, min_jerk  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -18,10 +18,14 @@ def env():
     e.close()
 
 
-def run_episode(env, seed, right_side_bias=False, area=None, approach_variation=1.0):
+def run_episode(env, seed, right_side_bias=False, area=None, approach_variation=1.0, **expert_kwargs):
     obs, info = env.reset(seed=seed, options={"initial_area": area} if area else None)
     expert = ScriptedExpert(
-        env, seed=seed, right_side_bias=right_side_bias, approach_variation=approach_variation
+        env,
+        seed=seed,
+        right_side_bias=right_side_bias,
+        approach_variation=approach_variation,
+        **expert_kwargs,
     )
     expert.reset()
     sphere0 = env.sphere_position()
@@ -105,3 +109,26 @@ def test_approach_variation_one_is_the_default_expert(env):
 def test_approach_variation_outside_zero_one_is_refused(env):
     with pytest.raises(ValueError, match="approach_variation must be in"):
         ScriptedExpert(env, seed=0, approach_variation=1.5)
+
+
+def test_approach_steps_set_how_long_the_approach_takes(env):
+    """The approach's phase is its duration plus a hold of 2-4 steps at the sphere; every duration ends there,
+    and a long one is still far from the sphere half way through."""
+    for steps in (20, 60):
+        _, log, _ = run_episode(env, 1, approach_steps=(steps, steps))
+        approach = log["phase"].count("approach")
+        assert steps + 2 <= approach <= steps + 4, (steps, approach)
+        assert log["distance_mm"][steps - 1] < 10.0 and log["distance_mm"][steps // 2 - 1] > 20.0
+
+
+def test_default_approach_steps_is_the_default_expert(env):
+    assert APPROACH_STEPS == (28, 37)
+    _, log, _ = run_episode(env, 4)
+    _, log_default, _ = run_episode(env, 4, approach_steps=(28, 37))
+    np.testing.assert_array_equal(np.array(log["action"]), np.array(log_default["action"]))
+
+
+@pytest.mark.parametrize("steps", [(40, 20), (1, 5), (20.5, 30), (20,)])
+def test_bad_approach_steps_are_refused(env, steps):
+    with pytest.raises(ValueError, match="approach_steps must be two whole numbers"):
+        ScriptedExpert(env, seed=0, approach_steps=steps)

@@ -167,6 +167,7 @@ def test_camera_info(recorded):
     assert [e["episode_index"] for e in info["recording"]["episodes"]] == [0, 1]
     assert info["env"]["initial_areas"] == "random"
     assert info["env"]["approach_variation"] == 1.0
+    assert info["env"]["approach_steps"] == [28, 37]
     assert info["env"]["scene_sha256"] == scene_sha256()
     assert info["env"]["constants_sha256"] == constants_sha256()
     assert info["env"]["code_sha256"] == code_sha256()
@@ -193,6 +194,7 @@ def test_existing_dataset_without_resume_is_left_intact(recorded):
         ("--env.distractors=strong", "distractors"),
         ("--env.initial_areas=cycle", "initial_areas"),
         ("--expert.approach_variation=0", "approach_variation"),
+        ("--expert.approach_steps=[20, 60]", "approach_steps"),
     ],
 )
 def test_resume_with_other_settings_is_refused(recorded, flag, message):
@@ -236,12 +238,32 @@ def test_resume_refuses_a_dataset_recorded_on_another_scene_and_changes_nothing(
     assert file_snapshot(root) == before
 
 
+def test_a_dataset_from_an_equivalent_earlier_version_is_reused(recorded, tmp_path):
+    """An edit that only added an option lists the hashes it replaced: their datasets resume and are reused."""
+    from gym_forceps.hashes import EQUIVALENT_HASHES
+
+    from lerobot_tairnn.record import EQUIVALENT_RECORDER_SHA256, simulation_mismatch
+
+    root = tmp_path / "earlier"
+    shutil.copytree(recorded[0], root)
+    info_path = root / "meta" / "camera_info.json"
+    info = json.loads(info_path.read_text())
+    info["env"]["code_sha256"] = next(iter(EQUIVALENT_HASHES["code_sha256"]))
+    info["recording"]["recorder_sha256"] = next(iter(EQUIVALENT_RECORDER_SHA256))
+    info_path.write_text(json.dumps(info))
+    assert simulation_mismatch(root) is None
+    main(cli_args(root, 3, "--resume=true"))
+    assert LeRobotDataset(REPO_ID, root=root).num_episodes == 3
+    assert recorder_sha256() not in EQUIVALENT_RECORDER_SHA256
+
+
 def test_dataset_from_before_initial_areas_resumes_as_random(recorded, tmp_path):
     root = tmp_path / "legacy"
     shutil.copytree(recorded[0], root)
     info_path = root / "meta" / "camera_info.json"
     info = json.loads(info_path.read_text())
-    for key in ("initial_areas", "approach_variation", "scene_sha256", "constants_sha256", "code_sha256"):
+    legacy_keys = ("initial_areas", "approach_variation", "approach_steps")
+    for key in (*legacy_keys, "scene_sha256", "constants_sha256", "code_sha256"):
         del info["env"][key]
     del info["recording"]["recorder_sha256"]
     info_path.write_text(json.dumps(info))
@@ -289,6 +311,17 @@ def test_bad_approach_variation_is_refused(tmp_path):
     with pytest.raises(Exception) as err:  # draccus wraps the config's ValueError in a ParsingError
         main(cli_args(tmp_path / "ds", 1, "--expert.approach_variation=2"))
     assert "--expert.approach_variation must be in [0, 1]" in str(err.value.__cause__)
+    assert not (tmp_path / "ds").exists()
+
+
+def test_bad_approach_steps_are_refused(tmp_path):
+    with pytest.raises(Exception) as err:  # draccus wraps the config's ValueError in a ParsingError
+        main(cli_args(tmp_path / "ds", 1, "--expert.approach_steps=[60, 20]"))
+    assert "--expert.approach_steps must be two whole numbers" in str(err.value.__cause__)
+    assert "--expert.approach_steps='[20, 60]'" in str(err.value.__cause__)
+    with pytest.raises(Exception) as err:
+        main(cli_args(tmp_path / "ds", 1, "--expert.approach_steps=[20, 200]"))
+    assert "past the task's 250 steps; keep high at 130 or below" in str(err.value.__cause__)
     assert not (tmp_path / "ds").exists()
 
 

@@ -15,6 +15,17 @@ from gym_forceps.tasks import tool_default_quat
 PHASES = ("approach", "grasp", "transport", "place", "done")
 # m: after reaching the sphere centre, slide on along the shaft so the sphere sits between the jaw pads.
 GRASP_ADVANCE = 0.006
+# Control steps of the approach: the range of the default recordings (1.6-2.1 s at 18 Hz).
+APPROACH_STEPS = (28, 37)
+
+
+def validate_approach_steps(steps) -> tuple[int, int]:
+    """[low, high] as a tuple of ints, or a ValueError that says what is wrong with it."""
+    if len(steps) != 2 or any(int(v) != v for v in steps) or not 2 <= steps[0] <= steps[1]:
+        raise ValueError(
+            f"approach_steps must be two whole numbers [low, high] with 2 <= low <= high, got {list(steps)}"
+        )
+    return int(steps[0]), int(steps[1])
 
 
 def min_jerk(n: int) -> np.ndarray:
@@ -39,10 +50,20 @@ class ScriptedExpert:
     its control points) stray from the middle of their ranges: 1 draws them over the whole range, 0 gives
     every episode the same path shape from its start pose to the sphere. The RNG is drawn from identically
     at every value, so episodes of one seed differ only in the approach path.
+
+    `approach_steps` is the range [low, high] the approach's duration in control steps is drawn from. The
+    grasp starts when the tool arrives, so with a narrow range arrival and elapsed time coincide in every
+    episode and a policy can learn to stop after so many steps instead of at the sphere; a wide range
+    leaves arrival as the only cue.
     """
 
     def __init__(
-        self, env, seed: int | None = None, right_side_bias: bool = False, approach_variation: float = 1.0
+        self,
+        env,
+        seed: int | None = None,
+        right_side_bias: bool = False,
+        approach_variation: float = 1.0,
+        approach_steps: tuple[int, int] = APPROACH_STEPS,
     ):
         if not 0.0 <= approach_variation <= 1.0:
             raise ValueError(f"approach_variation must be in [0, 1], got {approach_variation}")
@@ -50,6 +71,7 @@ class ScriptedExpert:
         self.rng = np.random.default_rng(seed)
         self.right_side_bias = right_side_bias
         self.approach_variation = approach_variation
+        self.approach_steps = validate_approach_steps(approach_steps)
         self.phase, self.done = "done", True
         self._plan = np.zeros((0, 8), dtype=np.float32)
         self._phases: list[str] = []
@@ -69,7 +91,8 @@ class ScriptedExpert:
         def draw(low, high):
             return self._towards_middle(rng.uniform(low, high), low, high)
 
-        n = round(self._towards_middle(int(rng.integers(28, 38)), 28, 37))
+        low, high = self.approach_steps
+        n = round(self._towards_middle(int(rng.integers(low, high + 1)), low, high))
         side = draw(0.025, 0.045) if self.right_side_bias else draw(-0.03, 0.03)
         p0, p3 = start[:3], sphere
         p1 = p0 + (p3 - p0) / 3 + np.array([draw(-0.015, 0.015), draw(-0.015, 0.015), 0.005])

@@ -34,6 +34,18 @@ HASHED_PARTS = {
 }
 
 
+# Hashes of earlier versions that simulate what the installed one does, with its defaults: an edit that only
+# adds an option, whose default keeps the old behaviour, lists the hash it replaces here, so that datasets and
+# evaluations made before it are still reused. Old hash -> what changed.
+EQUIVALENT_HASHES = {
+    "code_sha256": {
+        "de793d79d9352eeb60b1fb008d67d6adc9ef708bd7983ef2d2948a043098a36a": (
+            "2026-12-21, the expert's approach_steps (default 28-37 steps, the range it drew from before)"
+        ),
+    },
+}
+
+
 def scene_sha256() -> str:
     """SHA-256 of the scene file the env simulates (bodies, masses, friction, contacts, lights)."""
     return hashlib.sha256(SCENE_XML.read_bytes()).hexdigest()
@@ -88,7 +100,8 @@ def simulation_hashes() -> dict[str, str]:
 def compare_hashes(recorded: dict) -> tuple[list[str], list[str]]:
     """Compare the hashes a dataset or evaluation recorded with the installed simulation's.
 
-    Returns (one phrase per part that differs, the hash keys it does not record: it predates them).
+    Returns (one phrase per part that differs, the hash keys it does not record: it predates them). A hash
+    listed in EQUIVALENT_HASHES counts as the installed one.
     """
     installed = simulation_hashes()
     differing, absent = [], []
@@ -96,6 +109,6 @@ def compare_hashes(recorded: dict) -> tuple[list[str], list[str]]:
         stored = recorded.get(key)
         if stored is None:
             absent.append(key)
-        elif stored != installed[key]:
+        elif stored != installed[key] and stored not in EQUIVALENT_HASHES.get(key, {}):
             differing.append(f"{part} ({key} {stored[:12]}..., installed {installed[key][:12]}...)")
     return differing, absent
