@@ -57,10 +57,10 @@ POSE_DIM = len(POSE_NAMES)
 CHECKPOINT_DIR = ".recorder_checkpoint"
 DISTRACTOR_LEVELS = ("none", "paper", "strong")
 INITIAL_AREA_MODES = ("random", "cycle")
-# Values of env settings added after the first release, for datasets whose camera_info.json predates them.
-# The expert's phases after the approach take up to 119 control steps, and the pick-and-place task ends an
-# episode at 250.
+# The expert's phases after the approach take up to 119 control steps, and ForcepsPickPlace-v0 ends an episode
+# at 250 (its registration in gym_forceps/__init__.py).
 MAX_APPROACH_STEPS = 130
+# Values of env settings added after the first release, for datasets whose camera_info.json predates them.
 LEGACY_ENV_SETTINGS = {"initial_areas": "random", "approach_variation": 1.0, "approach_steps": [28, 37]}
 
 

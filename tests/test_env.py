@@ -350,6 +350,5 @@ def test_a_hash_listed_as_equivalent_counts_as_the_installed_one(monkeypatch):
     assert len(differing) == 1 and "the simulation and expert code" in differing[0]
     monkeypatch.setitem(hashes.EQUIVALENT_HASHES, "code_sha256", {"a" * 64: "an added option"})
     assert hashes.compare_hashes(older) == ([], [])
-    assert hashes.compare_hashes({**older, "scene_sha256": "a" * 64})[
-        0
-    ]  # only for the key it is listed under
+    other_scene = {**older, "scene_sha256": "a" * 64}  # listed for the code hash only
+    assert hashes.compare_hashes(other_scene)[0]
