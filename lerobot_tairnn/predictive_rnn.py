@@ -72,6 +72,16 @@ class PredictiveRNNConfig(PreTrainedConfig):
             trades a noisier image gradient for a faster step. The action path always sees every frame, and
             outside training (an eval loss) every frame is rebuilt.
         state_loss_weight: lambda_state, weight of the next-state (action) MSE.
+        future_pose_horizon: also train a head to predict, at every step t, the pose the demonstration reached
+            at t + this many steps (the action at t + horizon - 1), an auxiliary target that only training
+            reads; 0 turns it off, and 1 would repeat the next-state target. The next pose is mostly the
+            current pose and velocity, so the next-state loss barely asks the attention where the tool is
+            going; a pose some 30 steps ahead (a demonstration's approach takes 28-37) is where the target
+            is, from the first frame on. The extra actions come from the action delta indices, so no image
+            is loaded for them, and a target past the episode's end is LeRobot padding, left out of the loss.
+            `select_action` never runs the head.
+        future_pose_loss_weight: weight of that head's MSE (in the action's normalised units, as the
+            next-state loss).
         attention_loss_weight: lambda_attn, weight of the attention-point loss (squared Euclidean distance
             between the predicted points for t+1 and the points the generator extracts at t+1).
         attention_loss_warmup_steps: the attention weight ramps from 0 along an S-curve over these
@@ -159,6 +169,8 @@ class PredictiveRNNConfig(PreTrainedConfig):
     image_loss_weight: float = 0.1
     image_loss_frame_fraction: float = 1.0
     state_loss_weight: float = 1.0
+    future_pose_horizon: int = 0
+    future_pose_loss_weight: float = 1.0
     attention_loss_weight: float = 0.1
     attention_loss_warmup_steps: int = 1000
     detach_attention_targets: bool = False
@@ -186,6 +198,12 @@ class PredictiveRNNConfig(PreTrainedConfig):
             raise ValueError(f"sequence_length must be at least 2, got {self.sequence_length}")
         if self.num_attention_points < 1:
             raise ValueError(f"num_attention_points must be positive, got {self.num_attention_points}")
+        if self.future_pose_horizon < 0 or self.future_pose_horizon == 1 or self.future_pose_loss_weight < 0:
+            raise ValueError(
+                "future_pose_horizon must be 0 (off) or at least 2 steps (1 is the next-state target itself) and "
+                f"future_pose_loss_weight 0 or more, got {self.future_pose_horizon} and "
+                f"{self.future_pose_loss_weight}"
+            )
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError(f"ema_decay must be in [0, 1) (0 turns the average off), got {self.ema_decay}")
         if not 0.0 < self.image_loss_frame_fraction <= 1.0:
@@ -223,7 +241,7 @@ class PredictiveRNNConfig(PreTrainedConfig):
 
     @property
     def action_delta_indices(self) -> list[int]:
-        return list(range(1 - self.sequence_length, 1))
+        return list(range(1 - self.sequence_length, max(1, self.future_pose_horizon)))
 
     @property
     def reward_delta_indices(self) -> None:
@@ -364,11 +382,16 @@ class PredictiveRNN(nn.Module):
         self.core = nn.LSTMCell(2 * k + state_dim + tool_point_dim, config.hidden_dim)
         self.action_head = nn.Linear(config.hidden_dim, action_dim)
         self.point_head = nn.Linear(config.hidden_dim, 2 * k)
+        self.future_pose_head = (
+            nn.Linear(config.hidden_dim, action_dim) if config.future_pose_horizon else None
+        )
         self.heatmaps = HeatmapGenerator(*config.feature_map_shape, config.heatmap_size)
         self.decoder = ImageDecoder(k, config.encoder_channels, config.encoder_strides)
         self.state_scaler = state_scaler
         for block in (self.image_encoder, self.core, self.action_head, self.point_head, self.decoder):
             xavier_init(block)
+        if self.future_pose_head is not None:
+            xavier_init(self.future_pose_head)
         if config.residual_action:
             # A zero step first: the policy starts by holding the measured pose, not at a random offset from it.
             nn.init.zeros_(self.action_head.weight)
@@ -416,10 +439,14 @@ class PredictiveRNN(nn.Module):
         action_valid: Tensor,
         attention_weight: float,
         action_base: Tensor | None = None,
+        future_poses: Tensor | None = None,
+        future_valid: Tensor | None = None,
     ) -> dict[str, Tensor]:
         """Losses over a window: images (B, T+1, 3, H, W), states (B, T+1, S), actions (B, T, A), normalised;
         frame_valid (B, T+1) and action_valid (B, T) say which entries are real (not padding); action_base
-        (B, T, A), if given, is added to the action head's outputs (`residual_action`)."""
+        (B, T, A), if given, is added to the action head's outputs (`residual_action`); future_poses (B, T, A)
+        and future_valid (B, T), with `future_pose_horizon`, are the poses `future_pose_horizon` steps after
+        each input frame and which of them are real."""
         cfg = self.config
         batch, steps = actions.shape[:2]
         input_valid = frame_valid[:, :steps]
@@ -446,7 +473,7 @@ class PredictiveRNN(nn.Module):
 
         hidden = None
         first = int(input_valid.float().argmax(dim=1).min())  # skip leading steps padded in every row
-        predicted_actions, predicted_points = [], []
+        predicted_actions, predicted_points, outputs = [], [], []
         for t in range(first, steps):
             action, next_points, (h, c) = self.step(lstm_points[:, t], input_states[:, t], hidden)
             # Zero the state through padding so each row's recurrence starts at its episode start.
@@ -454,6 +481,7 @@ class PredictiveRNN(nn.Module):
             hidden = (h * keep, c * keep)
             predicted_actions.append(action)
             predicted_points.append(next_points)
+            outputs.append(h)
         predicted_actions = torch.stack(predicted_actions, dim=1)
         if action_base is not None:
             predicted_actions = predicted_actions + action_base[:, first:]
@@ -492,6 +520,14 @@ class PredictiveRNN(nn.Module):
             + attention_weight * attention_loss
         )
         losses = {"state_loss": state_loss, "image_loss": image_loss, "attention_loss": attention_loss}
+        if self.future_pose_head is not None:
+            if future_poses is None or future_valid is None:
+                raise ValueError("future_pose_horizon is set: the loss needs future_poses and future_valid")
+            predicted_futures = in_float32(self.future_pose_head)(torch.stack(outputs, dim=1))
+            losses["future_pose_loss"] = masked_mse(
+                predicted_futures, future_poses[:, first:], future_valid[:, first:] & input_valid
+            )
+            total = total + cfg.future_pose_loss_weight * losses["future_pose_loss"]
         if cfg.attention_spread_weight > 0:
             centroids = expected_coordinates(maps_valid)
             losses["spread_loss"] = spread_shortfall(points_valid, cfg.attention_spread_floor, centroids)
@@ -654,14 +690,31 @@ class PredictiveRNNPolicy(PreTrainedPolicy):
         attention_weight = cfg.attention_loss_weight * s_curve(
             int(self.optimizer_steps), cfg.attention_loss_warmup_steps
         )
+        steps = images.shape[1] - 1
+        actions, action_valid = batch[ACTION], ~batch[f"{ACTION}_is_pad"]
+        extra = max(0, cfg.future_pose_horizon - 1)
+        if actions.shape[1] != steps + extra:
+            raise ValueError(
+                f"'{ACTION}' has {actions.shape[1]} steps for {steps + 1} frames; the policy's delta indices ask "
+                f"for {steps + extra} (one per input frame, plus future_pose_horizon - 1 = {extra} more). "
+                "Build training batches with lerobot-train, which reads them from the policy config."
+            )
+        future_poses = future_valid = None
+        if cfg.future_pose_horizon:
+            future_poses, future_valid = (
+                actions[:, extra : extra + steps],
+                action_valid[:, extra : extra + steps],
+            )
         losses = self.acting_model.loss(
             images,
             batch[OBS_STATE],
-            batch[ACTION],
+            actions[:, :steps],
             frame_valid,
-            ~batch[f"{ACTION}_is_pad"],
+            action_valid[:, :steps],
             attention_weight,
-            self.action_base(batch[OBS_STATE][:, : batch[ACTION].shape[1]]),
+            self.action_base(batch[OBS_STATE][:, :steps]),
+            future_poses,
+            future_valid,
         )
         if self.training:
             self.optimizer_steps += 1

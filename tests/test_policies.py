@@ -43,17 +43,20 @@ def make(name, stats=STATS, **overrides):
 
 def training_batch(policy, batch_size=3, leading_pad=(0, 5, 20)):
     steps = policy.config.sequence_length
+    actions = len(policy.config.action_delta_indices)
     pad = torch.zeros(batch_size, steps + 1, dtype=torch.bool)
     for row, n in enumerate(leading_pad):
         pad[row, :n] = True
+    action_pad = torch.zeros(batch_size, actions, dtype=torch.bool)
+    action_pad[:, :steps] = pad[:, :steps]
     torch.manual_seed(0)
     return {
         "observation.image": torch.rand(batch_size, steps + 1, 3, 64, 64),
         "observation.state": torch.rand(batch_size, steps + 1, 7) * 2 - 1,
-        "action": torch.rand(batch_size, steps, 7) * 2 - 1,
+        "action": torch.rand(batch_size, actions, 7) * 2 - 1,
         "observation.image_is_pad": pad,
         "observation.state_is_pad": pad.clone(),
-        "action_is_pad": pad[:, :steps].clone(),
+        "action_is_pad": action_pad,
     }
 
 
@@ -77,6 +80,8 @@ def step_batch(batch_size=2, seed=0):
         ("sarnn", {"image_loss_frame_fraction": 0.25}),
         ("tairnn", {"lstm_tool_image_point": True}),
         ("tairnn", {"point_temperature": 0.01, "attention_spread_weight": 1.0}),
+        ("sarnn", {"future_pose_horizon": 5}),
+        ("tairnn", {"future_pose_horizon": 5}),
     ],
 )
 def test_every_parameter_gets_a_gradient(name, overrides):
@@ -84,8 +89,9 @@ def test_every_parameter_gets_a_gradient(name, overrides):
     policy.train()
     loss, info = policy.forward(training_batch(policy))
     loss.backward()
-    spread = {"spread_loss"} if overrides.get("attention_spread_weight") else set()
-    assert set(info) == {"state_loss", "image_loss", "attention_loss"} | spread
+    extra = {"spread_loss"} if overrides.get("attention_spread_weight") else set()
+    extra |= {"future_pose_loss"} if overrides.get("future_pose_horizon") else set()
+    assert set(info) == {"state_loss", "image_loss", "attention_loss"} | extra
     trained = list(policy.get_optim_params())
     missing = [n for n, p in policy.model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
     assert not missing, missing
@@ -245,6 +251,59 @@ def test_padding_before_the_episode_start_is_a_zero_state(name):
     policy.config.sequence_length = 5
     trimmed_loss, _ = policy.forward(trimmed)
     assert torch.allclose(padded_loss, trimmed_loss, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_future_pose_target_is_the_action_a_horizon_ahead_and_skips_padding(name):
+    horizon, steps = 4, 6
+    policy = make(
+        name,
+        sequence_length=steps,
+        future_pose_horizon=horizon,
+        augmentation=AugmentationConfig(enable=False),
+    ).eval()
+    # The window's own actions, then horizon - 1 more from the delta indices (no image loaded for them).
+    assert policy.config.action_delta_indices == list(range(1 - steps, horizon))
+    batch = training_batch(policy, batch_size=2, leading_pad=(0, 2))
+    with torch.no_grad():
+        _, info = policy.forward(batch)
+        hidden, outputs = None, []
+        for t in range(steps):  # the recurrence by hand, row 0 (no padding)
+            points, _ = policy.model.attend(
+                batch["observation.image"][:1, t], batch["observation.state"][:1, t]
+            )
+            _, hidden = policy.model.act(points, batch["observation.state"][:1, t], hidden)
+            outputs.append(policy.model.future_pose_head(hidden[0]))
+    predicted = torch.cat(outputs)
+    # Row 0 alone: its target for input t is action t + horizon - 1.
+    row0 = policy.forward({k: v[:1] for k, v in batch.items()})[1]["future_pose_loss"]
+    expected = torch.nn.functional.mse_loss(predicted, batch["action"][0, horizon - 1 : horizon - 1 + steps])
+    assert row0 == pytest.approx(float(expected), rel=1e-4)
+    # Targets past the episode's end are padding: changing them changes nothing; the real ones count.
+    padded = {k: v.clone() for k, v in batch.items()}
+    padded["action_is_pad"][:, -2:] = True
+    changed = {k: v.clone() for k, v in padded.items()}
+    changed["action"][:, -2:] += 5.0
+    assert policy.forward(changed)[1]["future_pose_loss"] == policy.forward(padded)[1]["future_pose_loss"]
+    real = {k: v.clone() for k, v in batch.items()}
+    real["action"][:, -1] += 5.0
+    assert policy.forward(real)[1]["future_pose_loss"] > info["future_pose_loss"] + 1.0
+    assert policy.forward(real)[1]["state_loss"] == info["state_loss"]
+    # Acting never needs the head: the action is that of the same policy without it.
+    plain = make(name, sequence_length=steps).eval()
+    plain.model.load_state_dict(policy.model.state_dict(), strict=False)
+    obs = step_batch()
+    assert torch.equal(plain.select_action(obs), policy.select_action(obs))
+
+
+def test_future_pose_horizon_is_checked():
+    with pytest.raises(ValueError, match="future_pose_horizon must be 0"):
+        make("sarnn", future_pose_horizon=1)
+    policy = make("sarnn", sequence_length=4, future_pose_horizon=3)
+    batch = training_batch(policy, batch_size=1, leading_pad=(0,))
+    batch["action"], batch["action_is_pad"] = batch["action"][:, :4], batch["action_is_pad"][:, :4]
+    with pytest.raises(ValueError, match="future_pose_horizon - 1 = 2 more"):
+        policy.forward(batch)
 
 
 @pytest.mark.parametrize("name", MODELS)

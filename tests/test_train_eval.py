@@ -48,8 +48,13 @@ def trained(request, small_dataset, tmp_path_factory):
             "--eval.n_episodes=2",
             "--eval.batch_size=2",
             # SARNN's run also keeps a weight average, so the stock loop's `update` hook and the rest of the
-            # chain (checkpoint, lerobot-eval, from_pretrained) are exercised with one.
-            *(["--policy.ema_decay=0.5"] if request.param == "sarnn" else []),
+            # chain (checkpoint, lerobot-eval, from_pretrained) are exercised with one, and predicts the
+            # pose 6 steps ahead, whose extra actions the stock dataset pads past each episode's end.
+            *(
+                ["--policy.ema_decay=0.5", "--policy.future_pose_horizon=6"]
+                if request.param == "sarnn"
+                else []
+            ),
             # TAIRNN's run trains with LeRobot's own optimiser and scheduler flags instead of the preset's,
             # as the README shows for decoupled weight decay.
             *(
@@ -90,6 +95,7 @@ def test_lerobot_train_writes_a_checkpoint_and_evaluates_in_sim(trained):
         weights = load_file(checkpoint / "model.safetensors")
         assert int(weights["ema_updates"]) == 4
         assert not torch.equal(weights["ema_model.action_head.weight"], weights["model.action_head.weight"])
+        assert "model.future_pose_head.weight" in weights and "future_pose_loss" in log
     assert any((out / "eval").rglob("*.mp4"))
 
 
