@@ -430,6 +430,11 @@ class PredictiveRNN(nn.Module):
         h, c = self.core(torch.cat(inputs, dim=-1), hidden)
         return self.action_head(h), (h, c)
 
+    @in_float32
+    def future_pose(self, hidden: Tensor) -> Tensor:
+        """The pose `future_pose_horizon` steps ahead, from LSTM outputs (..., hidden_dim); training only."""
+        return self.future_pose_head(hidden)
+
     def loss(
         self,
         images: Tensor,
@@ -523,7 +528,7 @@ class PredictiveRNN(nn.Module):
         if self.future_pose_head is not None:
             if future_poses is None or future_valid is None:
                 raise ValueError("future_pose_horizon is set: the loss needs future_poses and future_valid")
-            predicted_futures = in_float32(self.future_pose_head)(torch.stack(outputs, dim=1))
+            predicted_futures = self.future_pose(torch.stack(outputs, dim=1))
             losses["future_pose_loss"] = masked_mse(
                 predicted_futures, future_poses[:, first:], future_valid[:, first:] & input_valid
             )

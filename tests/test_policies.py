@@ -273,7 +273,7 @@ def test_future_pose_target_is_the_action_a_horizon_ahead_and_skips_padding(name
                 batch["observation.image"][:1, t], batch["observation.state"][:1, t]
             )
             _, hidden = policy.model.act(points, batch["observation.state"][:1, t], hidden)
-            outputs.append(policy.model.future_pose_head(hidden[0]))
+            outputs.append(policy.model.future_pose(hidden[0]))
     predicted = torch.cat(outputs)
     # Row 0 alone: its target for input t is action t + horizon - 1.
     row0 = policy.forward({k: v[:1] for k, v in batch.items()})[1]["future_pose_loss"]
