@@ -444,16 +444,24 @@ class PredictiveRNN(nn.Module):
         action_valid: Tensor,
         attention_weight: float,
         action_base: Tensor | None = None,
-        future_poses: Tensor | None = None,
-        future_valid: Tensor | None = None,
     ) -> dict[str, Tensor]:
-        """Losses over a window: images (B, T+1, 3, H, W), states (B, T+1, S), actions (B, T, A), normalised;
-        frame_valid (B, T+1) and action_valid (B, T) say which entries are real (not padding); action_base
-        (B, T, A), if given, is added to the action head's outputs (`residual_action`); future_poses (B, T, A)
-        and future_valid (B, T), with `future_pose_horizon`, are the poses `future_pose_horizon` steps after
-        each input frame and which of them are real."""
+        """Losses over a window: images (B, T+1, 3, H, W), states (B, T+1, S), actions (B, T+E, A), normalised,
+        the T actions of the input frames followed by E = future_pose_horizon - 1 more (none when it is off), as
+        the delta indices lay them out; frame_valid (B, T+1) and action_valid (B, T+E) say which entries are
+        real (not padding); action_base (B, T, A), if given, is added to the action head's outputs
+        (`residual_action`)."""
         cfg = self.config
-        batch, steps = actions.shape[:2]
+        batch, steps = images.shape[0], images.shape[1] - 1
+        extra = max(0, cfg.future_pose_horizon - 1)
+        if actions.shape[1] != steps + extra:
+            raise ValueError(
+                f"'{ACTION}' has {actions.shape[1]} steps for {steps + 1} frames; the policy's delta indices ask "
+                f"for {steps + extra} (one per input frame, plus future_pose_horizon - 1 = {extra} more). "
+                "Build training batches with lerobot-train, which reads them from the policy config."
+            )
+        # The pose future_pose_horizon steps after input frame t is the action at t + extra.
+        future_poses, future_valid = actions[:, extra : extra + steps], action_valid[:, extra : extra + steps]
+        actions, action_valid = actions[:, :steps], action_valid[:, :steps]
         input_valid = frame_valid[:, :steps]
         next_valid = input_valid & frame_valid[:, 1:]
         input_frames = images[:, :steps][input_valid]
@@ -526,8 +534,6 @@ class PredictiveRNN(nn.Module):
         )
         losses = {"state_loss": state_loss, "image_loss": image_loss, "attention_loss": attention_loss}
         if self.future_pose_head is not None:
-            if future_poses is None or future_valid is None:
-                raise ValueError("future_pose_horizon is set: the loss needs future_poses and future_valid")
             predicted_futures = self.future_pose(torch.stack(outputs, dim=1))
             losses["future_pose_loss"] = masked_mse(
                 predicted_futures, future_poses[:, first:], future_valid[:, first:] & input_valid
@@ -695,31 +701,14 @@ class PredictiveRNNPolicy(PreTrainedPolicy):
         attention_weight = cfg.attention_loss_weight * s_curve(
             int(self.optimizer_steps), cfg.attention_loss_warmup_steps
         )
-        steps = images.shape[1] - 1
-        actions, action_valid = batch[ACTION], ~batch[f"{ACTION}_is_pad"]
-        extra = max(0, cfg.future_pose_horizon - 1)
-        if actions.shape[1] != steps + extra:
-            raise ValueError(
-                f"'{ACTION}' has {actions.shape[1]} steps for {steps + 1} frames; the policy's delta indices ask "
-                f"for {steps + extra} (one per input frame, plus future_pose_horizon - 1 = {extra} more). "
-                "Build training batches with lerobot-train, which reads them from the policy config."
-            )
-        future_poses = future_valid = None
-        if cfg.future_pose_horizon:
-            future_poses, future_valid = (
-                actions[:, extra : extra + steps],
-                action_valid[:, extra : extra + steps],
-            )
         losses = self.acting_model.loss(
             images,
             batch[OBS_STATE],
-            actions[:, :steps],
+            batch[ACTION],
             frame_valid,
-            action_valid[:, :steps],
+            ~batch[f"{ACTION}_is_pad"],
             attention_weight,
-            self.action_base(batch[OBS_STATE][:, :steps]),
-            future_poses,
-            future_valid,
+            self.action_base(batch[OBS_STATE][:, :-1]),
         )
         if self.training:
             self.optimizer_steps += 1
