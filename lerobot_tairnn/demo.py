@@ -562,7 +562,7 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
             action="append",
             metavar="KEY=VALUE",
             help=f"a flag for {whose} lerobot-train on top of the config, e.g. "
-            f"--{name}=--policy.point_temperature=0.01 or --{name} policy.point_temperature=0.01 "
+            f"--{name}=--policy.future_pose_horizon=15 or --{name} policy.future_pose_horizon=15 "
             "(repeat for several)",
         )
 

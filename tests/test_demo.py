@@ -39,13 +39,13 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
         "paper",
         "--train_flag=--policy.attention_loss_warmup_steps=1",
         "--tairnn_flag",
-        "policy.point_temperature=0.01",
+        "policy.future_pose_horizon=4",  # the config says 30
     ]
     main(args)
     report = (out / "report.md").read_text()
     assert "Table I" in report and "SARNN" in report and "TAIRNN" in report
     assert (
-        "flags beyond the config: `--policy.attention_loss_warmup_steps=1 --policy.point_temperature=0.01`"
+        "flags beyond the config: `--policy.attention_loss_warmup_steps=1 --policy.future_pose_horizon=4`"
         in report
     )
     assert "Static points" in report  # the attention-spread table of both models
@@ -74,17 +74,17 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
     trained = json.loads((checkpoint.parent / "train_config.json").read_text())
     assert trained["steps"] == 2
     # the flags reached each model's lerobot-train, and only the model they were given for
-    assert trained["policy"]["point_temperature"] == 0.01
+    assert trained["policy"]["future_pose_horizon"] == 4
     assert trained["policy"]["attention_loss_warmup_steps"] == 1
     sarnn = json.loads(
         (
             out / "train" / "sarnn" / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
         ).read_text()
     )
-    assert sarnn["policy"]["attention_loss_warmup_steps"] == 1 and "point_temperature" not in sarnn["policy"]
+    assert sarnn["policy"]["attention_loss_warmup_steps"] == 1 and sarnn["policy"]["future_pose_horizon"] == 30
     # a rerun without a flag the run was trained with stops, naming the setting, and keeps the run
-    with pytest.raises(ValueError, match="point_temperature: 0.01 -> null"):
-        main([a for a in args if a != "policy.point_temperature=0.01" and a != "--tairnn_flag"])
+    with pytest.raises(ValueError, match="future_pose_horizon: 4 -> 30"):
+        main([a for a in args if a != "policy.future_pose_horizon=4" and a != "--tairnn_flag"])
     assert checkpoint.stat().st_mtime == mtime
     # without the override the configs ask for 3 steps: the finished run is neither reused nor overwritten
     with pytest.raises(ValueError, match="steps"):

@@ -150,6 +150,7 @@ def test_a_finished_run_is_reused_only_while_its_config_is_unchanged(tmp_path):
 def test_a_setting_newer_than_the_run_counts_as_changed_only_when_set_off_its_default(tmp_path):
     # A run from before a setting existed did what the setting's default does.
     config = json.loads((CONFIGS / "train_tairnn_quick.json").read_text())
+    del config["policy"]["point_temperature"]  # the field's default, null, as the run did
     config_path = tmp_path / "train_tairnn.json"
     config_path.write_text(json.dumps(config))
     saved = resolved_train_config(config_path)
@@ -433,16 +434,16 @@ def test_pipeline_train_flags_are_checked_against_lerobot_train_before_anything_
 
 def test_a_run_with_flags_gets_them_and_is_reused_only_with_the_same_flags(tmp_path):
     config_path = CONFIGS / "train_tairnn_quick.json"
-    flags = ("--policy.point_temperature=0.01",)
+    flags = ("--policy.point_temperature=0.05",)  # the config says 0.01
     data = tmp_path / "data"
     fake_dataset(data, frames=140)
     job = TrainJob("tairnn", data, tmp_path / "train" / "tairnn", config_path, "local/x", extra_args=flags)
-    assert job.command()[-1] == "--policy.point_temperature=0.01"
+    assert job.command()[-1] == "--policy.point_temperature=0.05"
     fake_finished_run(job.train_dir, resolved_train_config(config_path, flags))
     assert job.command() is None
     without = TrainJob("tairnn", data, job.train_dir, config_path, "local/x")
     with pytest.raises(
-        ValueError, match=r"policy\.point_temperature: 0\.01 -> null.*restore the config and flags"
+        ValueError, match=r"policy\.point_temperature: 0\.05 -> 0\.01.*restore the config and flags"
     ):
         without.command()
     assert (job.train_dir / "checkpoints" / "last" / "pretrained_model" / "config.json").is_file()
