@@ -10,7 +10,8 @@ Prints, measured side by side in one run (the machines are shared and noisy: com
   (a row measured while other jobs held the shared cores shows a low peak beside it);
 - training frames/s and achieved GFLOP/s (forward + backward convolutions and matmuls counted by
   torch.utils.flop_counter) for both models on the reference SARNN shapes (58x58 maps, strides 1,1,1) and on
-  the quick preset (14x14 maps, strides 2,2,1), for a few encoder batch shapes (`encoder_chunk_frames`), in
+  the quick preset (the model settings of `configs/train_<model>_quick.json`: 14x14 maps, strides 2,2,1, the
+  second target and, for TAIRNN, the soft-argmax points and the spread penalty), for a few encoder batch shapes (`encoder_chunk_frames`), in
   fp32 and in bfloat16 autocast (`--policy.use_amp=true`);
 - `select_action` latency (processors excluded) at batch 1: median and p95 in ms, in fp32 and under the
   bfloat16 autocast both evaluators use for a `use_amp` checkpoint.
@@ -18,8 +19,10 @@ Synthetic batches shaped like the recorded data (64x64, k = 6, 7-D state), so no
 """
 
 import argparse
+import json
 import statistics
 import time
+from pathlib import Path
 
 import torch
 from lerobot.configs import FeatureType, PolicyFeature
@@ -36,6 +39,10 @@ INPUTS = {
     "observation.state": PolicyFeature(FeatureType.STATE, (7,)),
 }
 OUTPUTS = {"action": PolicyFeature(FeatureType.ACTION, (7,))}
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+# Fields of a train config's policy section that set the run (where and in what precision it trains, and
+# lerobot-train's optimiser), not the model being timed.
+RUN_SETTINGS = {"type", "device", "use_amp", "push_to_hub", "optimizer_lr", "scheduler_warmup_steps"}
 
 
 # Training fuses each convolution with its LeakyReLU (lerobot_tairnn/fused_conv.py) through oneDNN ops the
@@ -58,15 +65,23 @@ def make_policy(name: str, **overrides):
     return policy_cls(config)
 
 
-def training_batch(batch_size: int, steps: int) -> dict[str, torch.Tensor]:
-    pad = torch.zeros(batch_size, steps + 1, dtype=torch.bool)
+def quick_preset(name: str) -> dict:
+    """The model settings of `configs/train_<name>_quick.json`, so that the quick rows time what it trains."""
+    policy = json.loads((CONFIGS / f"train_{name}_quick.json").read_text())["policy"]
+    return {key: value for key, value in policy.items() if key not in RUN_SETTINGS}
+
+
+def training_batch(batch_size: int, steps: int, actions: int | None = None) -> dict[str, torch.Tensor]:
+    """`steps` + 1 frames and `actions` actions (default `steps`; more with a future_pose_horizon)."""
+    actions = steps if actions is None else actions
+    pad = torch.zeros(batch_size, max(steps + 1, actions), dtype=torch.bool)
     return {
         "observation.image": torch.rand(batch_size, steps + 1, 3, 64, 64),
         "observation.state": torch.rand(batch_size, steps + 1, 7) * 2 - 1,
-        "action": torch.rand(batch_size, steps, 7) * 2 - 1,
-        "observation.image_is_pad": pad,
-        "observation.state_is_pad": pad,
-        "action_is_pad": pad[:, :steps],
+        "action": torch.rand(batch_size, actions, 7) * 2 - 1,
+        "observation.image_is_pad": pad[:, : steps + 1],
+        "observation.state_is_pad": pad[:, : steps + 1],
+        "action_is_pad": pad[:, :actions],
     }
 
 
@@ -100,12 +115,13 @@ def best_step_seconds(policy, optimizer, batch, amp: bool, repeats: int) -> floa
     return best
 
 
-def training_speed(policy, batch_size: int, steps: int, repeats: int, amp: bool) -> tuple[float, float]:
+def training_speed(policy, batch_size: int, repeats: int, amp: bool) -> tuple[float, float]:
     """(frames/s, achieved GFLOP/s) of optimiser steps on a synthetic batch, best of `repeats`; the FLOPs
     are counted once in fp32 (autocast changes the precision, not the work)."""
     policy.train()
     optimizer = torch.optim.Adam(policy.parameters())
-    batch = training_batch(batch_size, steps)
+    steps = policy.config.sequence_length
+    batch = training_batch(batch_size, steps, len(policy.config.action_delta_indices))
     with FlopCounterMode(display=False) as counter:
         train_step(policy, optimizer, batch)
     flops = counter.get_total_flops()
@@ -174,10 +190,12 @@ def main() -> None:
 
     presets = {
         "reference shapes (58x58, strides 1,1,1, batch 5 x 24 steps)": dict(
-            encoder_strides=(1, 1, 1), sequence_length=24, batch_size=5, chunks=(0, 16, 40)
+            settings=lambda name: dict(encoder_strides=(1, 1, 1), sequence_length=24),
+            batch_size=5,
+            chunks=(0, 16, 40),
         ),
         "quick preset (14x14, strides 2,2,1, batch 8 x 48 steps)": dict(
-            encoder_strides=(2, 2, 1), sequence_length=48, batch_size=8, chunks=(0, 64, 128)
+            settings=quick_preset, batch_size=8, chunks=(0, 64, 128)
         ),
     }
     header = f"{'shapes':<58} {'model':<7} {'chunk':>5} {'precision':>10} {'frames/s':>9} {'GFLOP/s':>8} {'peak':>6}"
@@ -187,17 +205,10 @@ def main() -> None:
         for name in ("sarnn", "tairnn"):
             for chunk in preset["chunks"]:
                 for amp in precisions:
-                    policy = make_policy(
-                        name,
-                        encoder_strides=preset["encoder_strides"],
-                        sequence_length=preset["sequence_length"],
-                        encoder_chunk_frames=chunk,
-                    )
+                    policy = make_policy(name, **preset["settings"](name), encoder_chunk_frames=chunk)
                     row_peak = matmul_peak_gflops(repeats=5)
                     peak = max(peak, row_peak)
-                    fps, gflops = training_speed(
-                        policy, preset["batch_size"], preset["sequence_length"], repeats, amp
-                    )
+                    fps, gflops = training_speed(policy, preset["batch_size"], repeats, amp)
                     precision = "bf16 amp" if amp else "fp32"
                     row = f"{label:<58} {name:<7} {chunk:>5} {precision:>10} {fps:>9.0f} {gflops:>8.1f}"
                     rows.append((row, gflops))
@@ -213,7 +224,8 @@ def main() -> None:
 def print_action_latency(calls: int) -> None:
     for strides in ((2, 2, 1), (1, 1, 1)):
         for name in ("sarnn", "tairnn"):
-            policy = make_policy(name, encoder_strides=strides)
+            settings = quick_preset(name) if strides == (2, 2, 1) else {"encoder_strides": strides}
+            policy = make_policy(name, **settings)
             for amp in (False, True):
                 median, p95 = action_latency_ms(policy, calls, amp)
                 print(
