@@ -81,7 +81,9 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
             out / "train" / "sarnn" / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
         ).read_text()
     )
-    assert sarnn["policy"]["attention_loss_warmup_steps"] == 1 and sarnn["policy"]["future_pose_horizon"] == 30
+    assert (
+        sarnn["policy"]["attention_loss_warmup_steps"] == 1 and sarnn["policy"]["future_pose_horizon"] == 30
+    )
     # a rerun without a flag the run was trained with stops, naming the setting, and keeps the run
     with pytest.raises(ValueError, match="future_pose_horizon: 4 -> 30"):
         main([a for a in args if a != "policy.future_pose_horizon=4" and a != "--tairnn_flag"])
