@@ -11,8 +11,8 @@ Prints, measured side by side in one run (the machines are shared and noisy: com
 - training frames/s and achieved GFLOP/s (forward + backward convolutions and matmuls counted by
   torch.utils.flop_counter) for both models on the reference SARNN shapes (58x58 maps, strides 1,1,1) and on
   the quick preset (the model settings of `configs/train_<model>_quick.json`: 14x14 maps, strides 2,2,1, the
-  second target and, for TAIRNN, the soft-argmax points and the spread penalty), for a few encoder batch shapes (`encoder_chunk_frames`), in
-  fp32 and in bfloat16 autocast (`--policy.use_amp=true`);
+  second target and, for TAIRNN, the soft-argmax points and the spread penalty), for a few encoder batch
+  shapes (`encoder_chunk_frames`), in fp32 and in bfloat16 autocast (`--policy.use_amp=true`);
 - `select_action` latency (processors excluded) at batch 1: median and p95 in ms, in fp32 and under the
   bfloat16 autocast both evaluators use for a `use_amp` checkpoint.
 Synthetic batches shaped like the recorded data (64x64, k = 6, 7-D state), so no dataset is needed.
