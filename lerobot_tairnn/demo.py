@@ -43,6 +43,7 @@ from lerobot_tairnn.training_jobs import (
     check_train_flags,
     checkpoint_path,
     child_env,
+    child_tmpdir,
     console_script,
     run_side_by_side,
 )
@@ -69,7 +70,11 @@ log = logging.getLogger("lerobot_tairnn.demo")
 def run_command(cmd: Sequence[str]) -> None:
     """Run a command with its output (progress bars included) on this terminal; raise on failure."""
     log.info("$ %s", " ".join(cmd))
-    result = subprocess.run(list(cmd), env=child_env(), check=False)
+    scratch = child_tmpdir("command")
+    try:
+        result = subprocess.run(list(cmd), env=child_env(TMPDIR=scratch), check=False)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
     if result.returncode != 0:
         raise RuntimeError(f"command failed with exit code {result.returncode}: {' '.join(cmd)}")
 

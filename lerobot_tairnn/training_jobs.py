@@ -20,6 +20,7 @@ import re
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -358,6 +359,15 @@ def child_env(**extra: str) -> dict[str, str]:
     return {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), **extra}
 
 
+def child_tmpdir(label: str) -> str:
+    """A fresh folder for a child command's TMPDIR; remove it with `shutil.rmtree` once the command ends.
+
+    LeRobot 0.6.1 copies a config to a temporary JSON file that it never deletes (`delete=False` in
+    `PreTrainedConfig.from_pretrained` and `TrainPipelineConfig.from_pretrained`), one per lerobot-train
+    and per evaluator: without this, every `make demo` and `make study` left its runs' copies in /tmp."""
+    return tempfile.mkdtemp(prefix=f"lerobot-tairnn-{label}-")
+
+
 def cores() -> int:
     """CPU cores this process may use."""
     try:
@@ -424,6 +434,7 @@ def run_side_by_side(
     failed: list[int] = []
     skipped: list[int] = []  # waited for a job that failed
     bars: dict[int, tqdm] = {}
+    scratch: dict[int, str] = {}  # per running job: its TMPDIR (`child_tmpdir`)
     try:
         while queue or running or waiting:
             for i in list(waiting):
@@ -447,10 +458,11 @@ def run_side_by_side(
                 n = str(threads[job.label])
                 log.info("$ %s  > %s", " ".join(cmd), job.log_path)
                 resume = "--resume=true" in cmd  # a resumed run continues its log; a new run starts one
+                scratch[i] = child_tmpdir(job.label)
                 with open(job.log_path, "ab" if resume else "wb") as out:
                     process = subprocess.Popen(
                         cmd,
-                        env=child_env(OMP_NUM_THREADS=n, MKL_NUM_THREADS=n),
+                        env=child_env(OMP_NUM_THREADS=n, MKL_NUM_THREADS=n, TMPDIR=scratch[i]),
                         stdout=out,
                         stderr=subprocess.STDOUT,
                     )
@@ -468,6 +480,7 @@ def run_side_by_side(
                 if process.poll() is None:
                     continue
                 running.remove((i, cmd, process))
+                shutil.rmtree(scratch.pop(i), ignore_errors=True)
                 if process.returncode != 0 or not job.finished():
                     failed.append(i)
                     log.error(
@@ -485,6 +498,11 @@ def run_side_by_side(
         # Interrupted: stop the children (a training run's checkpoints stay for a resume).
         for _, _, process in running:
             process.terminate()
+        for _, _, process in running:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                process.wait(timeout=30)
+        for folder in scratch.values():
+            shutil.rmtree(folder, ignore_errors=True)
         for bar in bars.values():
             bar.close()
     if failed:

@@ -1,6 +1,7 @@
 """Shared fixtures: a small dataset recorded by the real recorder, once per test session."""
 
 import os
+import tempfile
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # nothing may come from the Hub in tests
@@ -8,6 +9,21 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")  # nothing may come from the Hub in
 import pytest  # noqa: E402
 
 SMALL_REPO_ID = "local/test_forceps_small"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def temporary_files_in_pytest_basetemp(tmp_path_factory):
+    """Point the temporary folder of this process and of the commands the tests start into pytest's
+    basetemp, which pytest prunes: LeRobot 0.6.1 leaves a config copy there on every config parse."""
+    folder = str(tmp_path_factory.mktemp("tmpdir"))  # the basetemp itself stays in the system's folder
+    saved = os.environ.get("TMPDIR"), tempfile.tempdir
+    os.environ["TMPDIR"], tempfile.tempdir = folder, folder
+    yield
+    if saved[0] is None:
+        os.environ.pop("TMPDIR", None)
+    else:
+        os.environ["TMPDIR"] = saved[0]
+    tempfile.tempdir = saved[1]
 
 
 @pytest.fixture(scope="session")

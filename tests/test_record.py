@@ -27,11 +27,11 @@ from lerobot_tairnn.record import (  # noqa: E402
     recorder_sha256,
     repair_dataset,
 )
+from lerobot_tairnn.training_jobs import child_env  # noqa: E402
 
 REPO_ID = "local/test_forceps_record"
 SEED = 3
 CLI = shutil.which("lerobot-tairnn-record") or str(Path(sys.executable).parent / "lerobot-tairnn-record")
-ENV = {**os.environ, "MUJOCO_GL": os.environ["MUJOCO_GL"], "HF_HUB_OFFLINE": "1"}
 
 
 def cli_args(root: Path, num_episodes: int, *extra: str) -> list[str]:
@@ -55,7 +55,7 @@ def saved_episodes(root: Path) -> int:
 def start_recorder(root: Path, num_episodes: int) -> subprocess.Popen:
     return subprocess.Popen(
         [CLI, *cli_args(root, num_episodes)],
-        env=ENV,
+        env=child_env(HF_HUB_OFFLINE="1"),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -92,7 +92,13 @@ def file_snapshot(root: Path) -> dict[str, tuple[int, int]]:
 def recorded(tmp_path_factory) -> tuple[Path, str]:
     """Two episodes recorded through the installed console script."""
     root = tmp_path_factory.mktemp("record") / "ds"
-    proc = subprocess.run([CLI, *cli_args(root, 2)], env=ENV, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [CLI, *cli_args(root, 2)],
+        env=child_env(HF_HUB_OFFLINE="1"),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
     return root, proc.stdout
 

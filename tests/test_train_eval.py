@@ -2,7 +2,6 @@
 `lerobot-eval` and `from_pretrained` on the checkpoint it wrote."""
 
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -12,13 +11,16 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
+from lerobot_tairnn.training_jobs import child_env
+
 BIN = Path(sys.executable).parent
-ENV = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "HF_HUB_OFFLINE": "1"}
 
 
 def run(cmd: list[str], timeout: int = 300) -> str:
     exe = shutil.which(cmd[0], path=str(BIN)) or cmd[0]
-    proc = subprocess.run([exe, *cmd[1:]], env=ENV, capture_output=True, text=True, timeout=timeout)
+    proc = subprocess.run(
+        [exe, *cmd[1:]], env=child_env(HF_HUB_OFFLINE="1"), capture_output=True, text=True, timeout=timeout
+    )
     assert proc.returncode == 0, f"{' '.join(cmd)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}"
     return proc.stdout + proc.stderr
 
@@ -152,7 +154,7 @@ def run_query_script(script: str, trained, small_dataset, *args: str) -> str | N
         f"--dataset.root={root}",
         *args,
     ]
-    proc = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(cmd, env=child_env(HF_HUB_OFFLINE="1"), capture_output=True, text=True, timeout=300)
     if name == "sarnn":
         assert proc.returncode != 0 and "only TAIRNN's queries read the state" in proc.stderr
         return None

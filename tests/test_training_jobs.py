@@ -120,6 +120,27 @@ def test_a_job_waiting_for_a_failed_run_is_not_run_and_is_named(tmp_path, monkey
     assert not jobs[2].asked and jobs[3].finished()  # the other model's evaluation still ran
 
 
+def test_each_run_gets_its_own_temporary_folder_removed_when_it_ends(tmp_path, monkeypatch):
+    # LeRobot 0.6.1 leaves a config copy in the temporary folder of every lerobot-train and evaluator.
+    monkeypatch.setattr(training_jobs, "cores", lambda: 2)
+    leaky = (
+        "import json, os, sys, tempfile; f = tempfile.NamedTemporaryFile('w', suffix='.json', delete=False); "
+        "f.close(); open(sys.argv[1], 'w').write(json.dumps([os.environ['TMPDIR'], f.name]))"
+    )
+
+    @dataclass
+    class LeakyJob(TimedJob):
+        def command(self, force: bool = False) -> list[str]:
+            return [sys.executable, "-c", leaky, str(self.folder / f"{self.name}.json")]
+
+    jobs = [LeakyJob("a", "training", tmp_path), LeakyJob("b", "evaluation", tmp_path)]
+    assert run_side_by_side(jobs, False, after={1: 0}) == ["ran", "ran"]
+    (folder_a, file_a), (folder_b, file_b) = (job.times() for job in jobs)
+    assert folder_a != folder_b and Path(file_a).parent == Path(folder_a)
+    assert Path(folder_a).name.startswith("lerobot-tairnn-training-")
+    assert not Path(folder_a).exists() and not Path(folder_b).exists()
+
+
 def fake_finished_run(train_dir: Path, train_config: dict) -> None:
     """The checkpoint layout lerobot-train leaves after its last step (weights omitted)."""
     model = train_dir / "checkpoints" / f"{train_config['steps']:06d}" / "pretrained_model"
