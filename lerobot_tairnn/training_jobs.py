@@ -362,9 +362,9 @@ def child_env(**extra: str) -> dict[str, str]:
 def child_tmpdir(label: str) -> str:
     """A fresh folder for a child command's TMPDIR; remove it with `shutil.rmtree` once the command ends.
 
-    LeRobot 0.6.1 copies a config to a temporary JSON file that it never deletes (`delete=False` in
-    `PreTrainedConfig.from_pretrained` and `TrainPipelineConfig.from_pretrained`), one per lerobot-train
-    and per evaluator: without this, every `make demo` and `make study` left its runs' copies in /tmp."""
+    LeRobot 0.6.1 copies a saved policy config to a temporary JSON file that it never deletes
+    (`delete=False` in `PreTrainedConfig.from_pretrained`), once per evaluation and per resumed training
+    run: without this, every `make demo` and `make study` left such copies in /tmp."""
     return tempfile.mkdtemp(prefix=f"lerobot-tairnn-{label}-")
 
 
