@@ -14,16 +14,12 @@ SMALL_REPO_ID = "local/test_forceps_small"
 @pytest.fixture(scope="session", autouse=True)
 def temporary_files_in_pytest_basetemp(tmp_path_factory):
     """Point the temporary folder of this process and of the commands the tests start into pytest's
-    basetemp, which pytest prunes: LeRobot 0.6.1 leaves a config copy there on every config parse."""
+    basetemp, which pytest prunes: LeRobot 0.6.1 leaves a copy there of every saved policy config it loads."""
     folder = str(tmp_path_factory.mktemp("tmpdir"))  # the basetemp itself stays in the system's folder
-    saved = os.environ.get("TMPDIR"), tempfile.tempdir
-    os.environ["TMPDIR"], tempfile.tempdir = folder, folder
-    yield
-    if saved[0] is None:
-        os.environ.pop("TMPDIR", None)
-    else:
-        os.environ["TMPDIR"] = saved[0]
-    tempfile.tempdir = saved[1]
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("TMPDIR", folder)
+        patch.setattr(tempfile, "tempdir", folder)
+        yield
 
 
 @pytest.fixture(scope="session")

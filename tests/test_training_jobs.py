@@ -121,7 +121,7 @@ def test_a_job_waiting_for_a_failed_run_is_not_run_and_is_named(tmp_path, monkey
 
 
 def test_each_run_gets_its_own_temporary_folder_removed_when_it_ends(tmp_path, monkeypatch):
-    # LeRobot 0.6.1 leaves a config copy in the temporary folder of every lerobot-train and evaluator.
+    # LeRobot 0.6.1 leaves a policy config's copy in the temporary folder of every evaluation.
     monkeypatch.setattr(training_jobs, "cores", lambda: 2)
     leaky = (
         "import json, os, sys, tempfile; f = tempfile.NamedTemporaryFile('w', suffix='.json', delete=False); "
