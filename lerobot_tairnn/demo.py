@@ -13,7 +13,10 @@ Stages (each is reused when its output is already complete, unless --force):
                 paper -> <out>/<model>/table1.json (with frames for the figures), and none / strong ->
                 <out>/<model>-<distractors>/table1.json, lerobot-tairnn-eval side by side, one per core,
                 output in <eval dir>/eval.log. A model's evaluations start as soon as its own training has
-                finished, on the core it freed, while the other model still trains.
+                finished, on the core it freed, while the other model still trains. TAIRNN is evaluated once
+                more under paper with its queries reading a constant position instead of the tool's
+                (--policy.query_position=constant) -> <out>/tairnn-constant-query/table1.json: how much
+                its attention uses the robot's own position, the paper's idea.
     4. figures  Figs. 5-8 and rollout videos -> <out>/figures/
     5. report   <out>/report.md: Table I beside the paper's numbers, success rates, figures, the
                 disturbance comparison, the machine, the date and the wall time of every stage.
@@ -51,6 +54,8 @@ from lerobot_tairnn.trial_stats import AREAS, PAPER_TABLE1
 
 MODELS = ("sarnn", "tairnn")
 DISTRACTOR_LEVELS = ("none", "paper", "strong")
+# TAIRNN evaluated with its queries blind to the tool (`TAIRNNConfig.query_position`), under `paper`.
+CONSTANT_QUERY_DIR = "tairnn-constant-query"
 REPO_ROOT = Path(__file__).resolve().parent.parent
 CONFIG_DIR = REPO_ROOT / "configs"
 STAGES_FILE = "stages.json"
@@ -337,7 +342,50 @@ def summary_sentence(tables: dict[str, dict]) -> str:
         f"({t['steps_to_min']['mean']:.1f} vs {s['steps_to_min']['mean']:.1f}; paper: 20.2 vs 31.8), and its "
         f"success rate is {trial_stats.format_rate(t['success_rate'])} "
         f"vs {trial_stats.format_rate(s['success_rate'])}."
+        + (
+            f" Paired by trial (the same initial conditions), TAIRNN minus SARNN is {trial_stats.format_paired(paired)}."
+            if (paired := trial_stats.paired_by_trial(tables["sarnn"], tables["tairnn"]))
+            else ""
+        )
     )
+
+
+def constant_query_section(tables: dict[str, dict], constant: dict | None) -> list[str]:
+    """The report's check of TAIRNN's mechanism: its evaluation under `paper` beside the same checkpoint's
+    with the queries reading a constant position, paired by trial."""
+    if constant is None or "tairnn" not in tables:
+        return []
+    tairnn = tables["tairnn"]
+    paired = trial_stats.paired_by_trial(tairnn, constant)
+    rows = [
+        ("TAIRNN, queries from the tool's position (the paper)", tairnn),
+        ("TAIRNN, constant query", constant),
+    ]
+    lines = [
+        "## Does TAIRNN's attention use the tool's position?",
+        "",
+        "The same TAIRNN checkpoint, evaluated again on the same trials with its queries reading the centre of "
+        "the data's positions whatever the tool does (`--policy.query_position=constant`), so that its "
+        "attention sees the image alone.",
+        "",
+        "| Evaluation | Min. distance [mm] | Steps to min. | Success |",
+        "|---|---|---|---|",
+    ]
+    for label, table in rows:
+        o = table["overall"]
+        lines.append(
+            f"| {label} | {_fmt(o['min_distance_mm'], 2)} | {_fmt(o['steps_to_min'], 1)} "
+            f"| {trial_stats.format_rate(o['success_rate'])} |"
+        )
+    if paired is not None:
+        lines += [
+            "",
+            f"Constant minus the paper's query, paired by trial: {trial_stats.format_paired(paired)}; "
+            f"{paired['same']} of {paired['n']} trials within 0.01 mm of each other. A difference within "
+            "about two standard errors of zero means that where the queries think the tool is does not "
+            "change where the policy takes it.",
+        ]
+    return [*lines, ""]
 
 
 def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) -> Path:
@@ -353,6 +401,8 @@ def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) 
                     tables[model] = by_level[(model, level)]
             if (d / "run_info.json").is_file():
                 speeds.append(load_json(d / "run_info.json"))
+    constant_path = output_dir / CONSTANT_QUERY_DIR / "table1.json"
+    constant = load_json(constant_path) if constant_path.is_file() else None
     train_info = []
     for model in MODELS:
         cfg_path = checkpoint_path(output_dir / "train" / model) / "train_config.json"
@@ -401,6 +451,7 @@ def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) 
         "motion explains at least half of the point's motion within trials (`attention_follows` in "
         "table1.json holds each point's R²).",
         "",
+        *constant_query_section(tables, constant),
         "## Figures (area II, first trial, the same initial state for both models)",
         "",
     ]
@@ -519,6 +570,18 @@ def run_demo(
         for level in levels
         for model in MODELS
     ]
+    eval_jobs.append(
+        EvalJob(
+            checkpoint_path(output_dir / "train" / "tairnn"),
+            output_dir / CONSTANT_QUERY_DIR,
+            "paper",
+            trials_per_area,
+            seed,
+            steps,
+            batch_size=batch_size,
+            query_position="constant",
+        )
+    )
     timer.run(
         f"train {' + '.join(MODELS)}, eval ({', '.join(levels)})",
         lambda: train_and_evaluate(jobs, eval_jobs, force),

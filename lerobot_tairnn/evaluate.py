@@ -60,11 +60,15 @@ class PolicyArgs:
         use_amp: run inference under `torch.autocast` (bfloat16 on CPU), as the stock lerobot-eval does for
             a checkpoint trained with `--policy.use_amp=true`. None follows the checkpoint's config, so both
             evaluators compute the same actions; false forces fp32.
+        query_position: TAIRNN only: what the queries read instead of the checkpoint's setting ("constant":
+            the centre of the data's positions whatever the tool does, the ablation of the paper's
+            state-conditioned query; see TAIRNNConfig). None keeps the checkpoint's. run_info.json records it.
     """
 
     path: str | None = None
     device: str = "cpu"
     use_amp: bool | None = None
+    query_position: str | None = None
 
 
 @dataclass
@@ -230,8 +234,11 @@ def check_features(cfg: Any, env_features: dict[str, tuple]) -> None:
             )
 
 
-def load_policy(path: str, device: str = "cpu") -> tuple[Any, Callable, Callable, Any]:
-    """Load (policy, preprocessor, postprocessor, config) from a checkpoint folder or Hub id."""
+def load_policy(
+    path: str, device: str = "cpu", overrides: dict[str, Any] | None = None
+) -> tuple[Any, Callable, Callable, Any]:
+    """Load (policy, preprocessor, postprocessor, config) from a checkpoint folder or Hub id, with the config
+    fields in `overrides` set before the policy is built."""
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
@@ -240,6 +247,15 @@ def load_policy(path: str, device: str = "cpu") -> tuple[Any, Callable, Callable
     path = resolve_checkpoint(path)
     cfg = PreTrainedConfig.from_pretrained(path)
     cfg.device = device
+    for name, value in (overrides or {}).items():
+        if not hasattr(cfg, name):
+            raise CheckpointError(
+                f"--policy.{name} does not apply to {path}: it is a {cfg.type} checkpoint, whose config has no "
+                f"{name}. Drop the flag for it."
+            )
+        setattr(cfg, name, value)
+    if overrides:
+        cfg.__post_init__()  # the same checks as a config given by flag at training
     policy = get_policy_class(cfg.type).from_pretrained(path, config=cfg)
     policy.to(device)
     policy.eval()
@@ -507,11 +523,13 @@ def evaluate_policy(
     use_amp: bool = False,
     progress: bool = True,
     torch_threads: int = 1,
+    policy_overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Evaluate a loaded policy on all areas and write table1.json/.md, run_info.json (and frames/).
 
     Works with any object that has `reset()`, `select_action(batch)` and optionally `last_attention`.
-    Returns the table dict.
+    `policy_overrides` (the config fields the policy was loaded with in place of the checkpoint's) goes into
+    run_info.json. Returns the table dict.
     """
     from gym_forceps.hashes import simulation_hashes
 
@@ -584,6 +602,7 @@ def evaluate_policy(
         "batch_size": batch_size,
         "device": device,
         "use_amp": use_amp,
+        "policy_overrides": dict(policy_overrides or {}),
         **simulation_hashes(),
         "wall_s": round(wall_s, 3),
         "trials_per_s": round(len(specs) / wall_s, 4),
@@ -608,7 +627,8 @@ def evaluate_checkpoint(cfg: ForcepsEvalConfig, progress: bool = True) -> dict[s
     if cfg.env.distractors not in DISTRACTOR_LEVELS:
         raise ValueError(f"--env.distractors must be one of {DISTRACTOR_LEVELS}, got {cfg.env.distractors!r}")
     checkpoint = resolve_checkpoint(cfg.policy.path)
-    policy, preprocessor, postprocessor, policy_cfg = load_policy(checkpoint, cfg.policy.device)
+    overrides = {} if cfg.policy.query_position is None else {"query_position": cfg.policy.query_position}
+    policy, preprocessor, postprocessor, policy_cfg = load_policy(checkpoint, cfg.policy.device, overrides)
     env_shape = env_shape_from_config(policy_cfg)
     check_features(policy_cfg, env_policy_features(**env_shape))
     use_amp = policy_cfg.use_amp if cfg.policy.use_amp is None else cfg.policy.use_amp
@@ -631,6 +651,7 @@ def evaluate_checkpoint(cfg: ForcepsEvalConfig, progress: bool = True) -> dict[s
         use_amp=bool(use_amp),
         progress=progress,
         torch_threads=cfg.eval.torch_threads,
+        policy_overrides=overrides,
     )
 
 

@@ -15,6 +15,7 @@ import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from lerobot_tairnn.training_jobs import console_script, run_side_by_side
 from lerobot_tairnn.trial_stats import AREAS
@@ -30,10 +31,12 @@ def evaluation_complete(
     seed: int,
     steps: int,
     save_frames: bool,
+    policy_overrides: dict[str, Any] | None = None,
 ) -> bool:
     """Whether `eval_dir` holds an evaluation of this checkpoint with these settings, newer than it, made on
     the installed simulation (scene, constants, code) with the checkpoint's own `use_amp` (what the evaluator
-    now does by default)."""
+    now does by default) and with the config fields `policy_overrides` set in place of the checkpoint's (none:
+    an ablation is not the checkpoint's own evaluation)."""
     from gym_forceps.hashes import compare_hashes
 
     from lerobot_tairnn.predictive_rnn import amp_runs_natively
@@ -53,6 +56,7 @@ def evaluation_complete(
         and run.get("seed") == seed
         and run.get("steps") == steps
         and run.get("use_amp", False) == use_amp  # evaluations from before the flag ran in fp32
+        and run.get("policy_overrides", {}) == (policy_overrides or {})
         and "scene_sha256" in run
         # evaluations from before the constants and code hashes are trusted, as their datasets are
         and not compare_hashes(run)[0]
@@ -78,6 +82,13 @@ class EvalJob:
     steps: int = 100
     save_frames: bool = False
     batch_size: int = 5
+    query_position: str | None = (
+        None  # TAIRNN's, in place of the checkpoint's (an ablation; see TAIRNNConfig)
+    )
+
+    @property
+    def policy_overrides(self) -> dict[str, Any]:
+        return {} if self.query_position is None else {"query_position": self.query_position}
 
     @property
     def name(self) -> str:
@@ -96,6 +107,7 @@ class EvalJob:
             self.seed,
             self.steps,
             self.save_frames,
+            self.policy_overrides,
         )
 
     def command(self, force: bool = False) -> list[str] | None:
@@ -119,6 +131,7 @@ class EvalJob:
             f"--seed={self.seed}",
             f"--save_frames={str(self.save_frames).lower()}",
             f"--output_dir={eval_dir}",
+            *(f"--policy.{name}={value}" for name, value in self.policy_overrides.items()),
         ]
 
 

@@ -241,6 +241,9 @@ class CameraFrameTransform(nn.Module):
 
 
 KEY_NORM_AXES = ("token", "image")  # what TAIRNN's key LayerNorm may normalise over
+# What TAIRNN's queries read: the end-effector position (the paper), or, as an ablation of that, the centre of
+# the data's positions whatever the tool does (the queries are then their bias alone).
+QUERY_POSITIONS = ("end_effector", "constant")
 
 
 class ImageLayerNorm(nn.Module):
@@ -283,8 +286,12 @@ class StateQueriedCrossAttention(nn.Module):
         key_layer_norm: bool,
         key_norm_axes: str,
         point_temperature: float | None = None,
+        query_position: str = "end_effector",
     ):
         super().__init__()
+        if query_position not in QUERY_POSITIONS:
+            raise ValueError(f"query_position must be one of {QUERY_POSITIONS}, got {query_position!r}")
+        self.constant_query = query_position == "constant"
         self.token_encoder = token_encoder
         self.positional_encoding = nn.Parameter(torch.zeros(map_shape[0] * map_shape[1], token_dim))
         nn.init.normal_(self.positional_encoding, std=0.02)
@@ -335,6 +342,8 @@ class StateQueriedCrossAttention(nn.Module):
         position = (
             self.camera_transform(position_base) - self.position_center_camera
         ) / self.position_scale_m
+        if self.constant_query:
+            position = torch.zeros_like(position)
         # One matmul over the k*C query components: the einsum it replaces gave the same numbers, at twice
         # the dispatch cost of a batch-1 inference step.
         batch, (k, channels) = position.shape[0], self.query_bias.shape

@@ -241,6 +241,34 @@ def over_training_seeds(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return {"models": models, "difference": difference}
 
 
+def paired_by_trial(first: Mapping[str, Any], second: Mapping[str, Any]) -> dict[str, Any] | None:
+    """`second` minus `first` in minimum distance, trial by trial: two evaluations with the same base seed
+    give their trials the same seeds, hence the same initial conditions. Returns {"n", "mean", "se",
+    "closer": trials where `second` came closer, "same": trials within 0.01 mm of each other}, or None when
+    no trial pairs."""
+    by_seed = {t["seed"]: t["min_distance_mm"] for t in first["trials"]}
+    d = np.array(
+        [t["min_distance_mm"] - by_seed[t["seed"]] for t in second["trials"] if t["seed"] in by_seed]
+    )
+    if d.size == 0:
+        return None
+    se = float(np.std(d, ddof=1) / np.sqrt(d.size)) if d.size > 1 else float("nan")
+    return {
+        "n": int(d.size),
+        "mean": float(d.mean()),
+        "se": se,
+        "closer": int((d < -0.01).sum()),
+        "same": int((np.abs(d) <= 0.01).sum()),
+    }
+
+
+def format_paired(paired: Mapping[str, Any] | None) -> str:
+    """`"-8.89 ± 2.30 mm (closer in 36 of 50)"`: `paired_by_trial`'s mean ± SE."""
+    if paired is None:
+        return "—"
+    return f"{paired['mean']:+.2f} ± {paired['se']:.2f} mm (closer in {paired['closer']} of {paired['n']})"
+
+
 def format_mean_sd(stat: Mapping[str, float], digits: int) -> str:
     """`"11.16 ± 1.23"`; an em dash for a missing value."""
     if stat is None or not np.isfinite(stat.get("mean", float("nan"))):

@@ -49,6 +49,13 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
         in report
     )
     assert "Static points" in report  # the attention-spread table of both models
+    # TAIRNN once more with its queries blind to the tool, paired by trial with its own evaluation
+    assert "Does TAIRNN's attention use the tool's position?" in report and "paired by trial" in report
+    ablation = out / "tairnn-constant-query"
+    assert json.loads((ablation / "run_info.json").read_text())["policy_overrides"] == {
+        "query_position": "constant"
+    }
+    assert json.loads((ablation / "table1.json").read_text())["overall"]["n"] == 5
     for model in ("sarnn", "tairnn"):
         table = json.loads((out / model / "table1.json").read_text())
         assert table["model"] == model

@@ -260,6 +260,20 @@ def test_closest_approach_finds_where_the_tool_first_rests():
     assert summary["offset_mm"][1] == pytest.approx(-29.5 / 2, abs=1e-6)
 
 
+def test_paired_by_trial_matches_trials_by_their_seed():
+    first = {"trials": [{"seed": s, "min_distance_mm": d} for s, d in ((1, 10.0), (2, 20.0), (3, 5.0))]}
+    # listed in another order, with one trial the first evaluation lacks
+    second = {
+        "trials": [{"seed": s, "min_distance_mm": d} for s, d in ((3, 5.0), (2, 14.0), (1, 7.0), (9, 1.0))]
+    }
+    paired = trial_stats.paired_by_trial(first, second)
+    assert paired["n"] == 3 and paired["closer"] == 2 and paired["same"] == 1
+    assert paired["mean"] == pytest.approx(-3.0)
+    assert paired["se"] == pytest.approx(np.std([-3.0, -6.0, 0.0], ddof=1) / np.sqrt(3))
+    assert trial_stats.format_paired(paired) == f"-3.00 ± {paired['se']:.2f} mm (closer in 2 of 3)"
+    assert trial_stats.paired_by_trial(first, {"trials": [{"seed": 9, "min_distance_mm": 1.0}]}) is None
+
+
 def test_trial_seeds_are_model_independent_and_distinct():
     a = evaluate.trial_specs(3, seed=0)
     b = evaluate.trial_specs(3, seed=0)

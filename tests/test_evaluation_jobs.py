@@ -25,6 +25,7 @@ def fake_evaluation(job: EvalJob) -> None:
         "scene_sha256": scene_sha256(),
         "constants_sha256": constants_sha256(),
         "code_sha256": code_sha256(),
+        "policy_overrides": job.policy_overrides,
     }
     (job.eval_dir / "run_info.json").write_text(json.dumps(run))
 
@@ -62,3 +63,19 @@ def test_a_failed_evaluation_raises_naming_its_log_and_the_other_run_finishes(tm
         run_evaluation_jobs(jobs)
     for job in jobs:
         assert "no_checkpoint" in job.log_path.read_text()  # the evaluator's own error, kept for the user
+
+
+def test_an_ablation_is_asked_for_by_flag_and_kept_apart_from_the_checkpoints_own_evaluation(tmp_path):
+    ablation = EvalJob(
+        tmp_path / "ckpt", tmp_path / "tairnn-constant-query", "paper", 10, query_position="constant"
+    )
+    cfg = draccus.parse(ForcepsEvalConfig, args=ablation.command()[1:])
+    assert cfg.policy.query_position == "constant"
+    ablation.eval_dir.rmdir()  # what the command made ready for the evaluator
+    fake_evaluation(ablation)
+    assert ablation.command() is None  # a matching ablation is reused
+    # ... but is not the checkpoint's own evaluation, nor the other way round
+    assert EvalJob(ablation.checkpoint, ablation.eval_dir, "paper", 10).command() is not None
+    own = EvalJob(tmp_path / "ckpt", tmp_path / "tairnn", "paper", 10)
+    fake_evaluation(own)
+    assert EvalJob(own.checkpoint, own.eval_dir, "paper", 10, query_position="constant").command() is not None

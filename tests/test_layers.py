@@ -111,7 +111,12 @@ def test_reference_geometry_is_58x58():
 
 
 def _cross_attention(
-    position_std, key_layer_norm=True, key_norm_axes="token", query_std=10.0, point_temperature=None
+    position_std,
+    key_layer_norm=True,
+    key_norm_axes="token",
+    query_std=10.0,
+    point_temperature=None,
+    query_position="end_effector",
 ):
     torch.manual_seed(0)
     return StateQueriedCrossAttention(
@@ -127,6 +132,7 @@ def _cross_attention(
         key_layer_norm=key_layer_norm,
         key_norm_axes=key_norm_axes,
         point_temperature=point_temperature,
+        query_position=query_position,
     )
 
 
@@ -151,6 +157,19 @@ def test_default_query_init_leaves_the_maps_nearly_blind_to_the_position():
 
     assert point_shift(_cross_attention(None)) < 0.05
     assert point_shift(_cross_attention(5.0)) > 0.05
+
+
+def test_a_constant_query_position_leaves_only_the_bias():
+    image = torch.rand(2, 3, 32, 32)
+    positions = torch.tensor([[0.0, 0.0, 0.5], [0.04, -0.03, 0.45]])
+    sighted = _cross_attention(5.0)(image[:1].expand(2, -1, -1, -1), positions)
+    blind = _cross_attention(5.0, query_position="constant")(image[:1].expand(2, -1, -1, -1), positions)
+    assert not torch.allclose(sighted[0][0], sighted[0][1])
+    assert torch.equal(blind[0][0], blind[0][1]) and torch.equal(blind[1][0], blind[1][1])
+    # The queries are the bias: what the paper's queries give for a tool at the centre of the data's positions.
+    assert torch.allclose(blind[1][0], sighted[1][0])
+    with pytest.raises(ValueError, match="query_position must be one of"):
+        _cross_attention(None, query_position="tool")
 
 
 def test_logit_spread_separates_the_position_part_from_the_bias_part():

@@ -202,3 +202,50 @@ def test_query_gradients_script_trains_only_the_chosen_query_part(trained, small
     assert bias_part["position weights"] == bias_part["checkpoint"]
     assert position_part["position weights"] != position_part["checkpoint"]
     assert position_part["query bias"] == position_part["checkpoint"]
+
+
+def test_a_constant_query_position_makes_tairnns_attention_blind_to_the_tool(trained, tmp_path):
+    from lerobot.configs import PreTrainedConfig
+
+    from lerobot_tairnn.evaluate import CheckpointError, load_policy
+
+    name, out, _ = trained
+    checkpoint = out / "checkpoints" / "last" / "pretrained_model"
+    if name == "sarnn":
+        with pytest.raises(CheckpointError, match="does not apply"):
+            load_policy(str(checkpoint), overrides={"query_position": "constant"})
+        return
+    image = torch.rand(1, 3, 64, 64).expand(2, 3, 64, 64)
+    states = torch.tensor([[0.02, -0.01, 0.04, 1, 0, 0, 0], [-0.02, 0.02, 0.06, 1, 0, 0, 0]])
+
+    def maps(policy, pre):
+        batch = pre({"observation.image": image, "observation.state": states})
+        with torch.no_grad():
+            return policy.model.attend(batch["observation.image"], batch["observation.state"])[1]
+
+    policy, pre, _, _ = load_policy(str(checkpoint))
+    seen = maps(policy, pre)
+    assert not torch.equal(seen[0], seen[1])  # the paper's queries: two tool positions, two sets of maps
+    policy, pre, _, cfg = load_policy(str(checkpoint), overrides={"query_position": "constant"})
+    blind = maps(policy, pre)
+    assert cfg.query_position == "constant" and torch.equal(blind[0], blind[1])
+    # The stock lerobot-eval takes it as a flag on the saved config.
+    assert (
+        PreTrainedConfig.from_pretrained(
+            checkpoint, cli_overrides=["--query_position=constant"]
+        ).query_position
+        == "constant"
+    )
+    run(
+        [
+            "lerobot-tairnn-eval",
+            f"--policy.path={checkpoint}",
+            "--policy.query_position=constant",
+            "--env.steps=3",
+            "--eval.trials_per_area=1",
+            f"--output_dir={tmp_path}",
+        ]
+    )
+    info = json.loads((tmp_path / "run_info.json").read_text())
+    assert info["policy_overrides"] == {"query_position": "constant"}
+    assert len(json.loads((tmp_path / "table1.json").read_text())["trials"]) == 5

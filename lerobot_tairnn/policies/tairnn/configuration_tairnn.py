@@ -2,7 +2,7 @@ from dataclasses import dataclass
 
 from lerobot.configs import PreTrainedConfig
 
-from lerobot_tairnn.layers import KEY_NORM_AXES
+from lerobot_tairnn.layers import KEY_NORM_AXES, QUERY_POSITIONS
 from lerobot_tairnn.predictive_rnn import PredictiveRNNConfig
 
 
@@ -65,6 +65,12 @@ class TAIRNNConfig(PredictiveRNNConfig):
             Evaluation always uses the soft-argmax points; without a point_temperature it is an error.
             750 steps at 0.01 left one training seed of five locked (against two without) and made the good
             seeds worse; the mean did not move beyond noise.
+        query_position: what the queries read. "end_effector" is the paper's: the tool-tip position in the
+            camera frame. "constant" is an ablation of it: every frame's queries read the centre of the data's
+            positions, so Q is the query layers' bias alone and the attention sees only the image. Set it at
+            training to train TAIRNN without the robot's position in its attention, or at evaluation
+            (`lerobot-eval --policy.query_position=constant`, `lerobot-tairnn-eval --policy.query_position=constant`)
+            to measure how much a checkpoint's behaviour depends on where its queries think the tool is.
     """
 
     token_dim: int = 32
@@ -77,9 +83,14 @@ class TAIRNNConfig(PredictiveRNNConfig):
     key_norm_axes: str = "token"
     point_temperature: float | None = None
     point_temperature_warmup_steps: int = 0
+    query_position: str = "end_effector"
 
     def __post_init__(self):
         super().__post_init__()
+        if self.query_position not in QUERY_POSITIONS:
+            raise ValueError(
+                f"--policy.query_position must be one of {QUERY_POSITIONS}, got {self.query_position!r}"
+            )
         if self.point_temperature_warmup_steps < 0:
             raise ValueError(
                 "--policy.point_temperature_warmup_steps must be 0 or more, got "

@@ -71,4 +71,5 @@ class TAIRNNPolicy(PredictiveRNNPolicy):
             config.key_layer_norm,
             config.key_norm_axes,
             config.point_temperature,
+            config.query_position,
         )
