@@ -82,9 +82,8 @@ class EvalJob:
     steps: int = 100
     save_frames: bool = False
     batch_size: int = 5
-    query_position: str | None = (
-        None  # TAIRNN's, in place of the checkpoint's (an ablation; see TAIRNNConfig)
-    )
+    # TAIRNN's `query_position` in place of the checkpoint's (the ablation; see TAIRNNConfig); None keeps it.
+    query_position: str | None = None
 
     @property
     def policy_overrides(self) -> dict[str, Any]:
