@@ -14,9 +14,10 @@ Stages (each is reused when its output is already complete, unless --force):
                 <out>/<model>-<distractors>/table1.json, lerobot-tairnn-eval side by side, one per core,
                 output in <eval dir>/eval.log. A model's evaluations start as soon as its own training has
                 finished, on the core it freed, while the other model still trains. TAIRNN is evaluated once
-                more under paper with its queries reading a constant position instead of the tool's
-                (--policy.query_position=constant) -> <out>/tairnn-constant-query/table1.json: how much
-                its attention uses the robot's own position, the paper's idea.
+                more at every level with its queries reading a constant position instead of the tool's
+                (--policy.query_position=constant) -> <out>/tairnn-constant-query[-<distractors>]/
+                table1.json: how much its attention, and its robustness to the disturbances, owe to the
+                robot's own position, the paper's idea.
     4. figures  Figs. 5-8 and rollout videos -> <out>/figures/
     5. report   <out>/report.md: Table I beside the paper's numbers, success rates, figures, the
                 disturbance comparison, the machine, the date and the wall time of every stage.
@@ -54,7 +55,8 @@ from lerobot_tairnn.trial_stats import AREAS, PAPER_TABLE1
 
 MODELS = ("sarnn", "tairnn")
 DISTRACTOR_LEVELS = ("none", "paper", "strong")
-# TAIRNN evaluated with its queries blind to the tool (`TAIRNNConfig.query_position`), under `paper`.
+# TAIRNN evaluated with its queries blind to the tool (`TAIRNNConfig.query_position`), under `paper`; the
+# other levels add their name, as `eval_dir_name` does.
 CONSTANT_QUERY_DIR = "tairnn-constant-query"
 REPO_ROOT = Path(__file__).resolve().parent.parent
 CONFIG_DIR = REPO_ROOT / "configs"
@@ -194,6 +196,11 @@ def train_and_evaluate(
 def eval_dir_name(model: str, distractors: str) -> str:
     """`<model>` for the paper's disturbance level, `<model>-<distractors>` for the others."""
     return model if distractors == "paper" else f"{model}-{distractors}"
+
+
+def constant_query_dir_name(distractors: str) -> str:
+    """Where TAIRNN's evaluation with a constant query under `distractors` goes."""
+    return CONSTANT_QUERY_DIR if distractors == "paper" else f"{CONSTANT_QUERY_DIR}-{distractors}"
 
 
 def load_json(path: Path) -> dict[str, Any]:
@@ -350,40 +357,50 @@ def summary_sentence(tables: dict[str, dict]) -> str:
     )
 
 
-def constant_query_section(tables: dict[str, dict], constant: dict | None) -> list[str]:
-    """The report's check of TAIRNN's mechanism: its evaluation under `paper` beside the same checkpoint's
-    with the queries reading a constant position, paired by trial."""
-    if constant is None or "tairnn" not in tables:
+def constant_query_section(by_level: dict[tuple[str, str], dict], constant: dict[str, dict]) -> list[str]:
+    """The report's check of TAIRNN's mechanism: at each disturbance level, its evaluation beside the same
+    checkpoint's with the queries reading a constant position (`constant[level]`), paired by trial."""
+    levels = [lv for lv in DISTRACTOR_LEVELS if lv in constant and ("tairnn", lv) in by_level]
+    if not levels:
         return []
-    tairnn = tables["tairnn"]
-    paired = trial_stats.paired_by_trial(tairnn, constant)
-    rows = [
-        ("TAIRNN, queries from the tool's position (the paper)", tairnn),
-        ("TAIRNN, constant query", constant),
-    ]
     lines = [
         "## Does TAIRNN's attention use the tool's position?",
         "",
         "The same TAIRNN checkpoint, evaluated again on the same trials with its queries reading the centre of "
         "the data's positions whatever the tool does (`--policy.query_position=constant`), so that its "
-        "attention sees the image alone.",
+        "attention sees the image alone. The paper credits these queries with keeping TAIRNN on the task "
+        "under visual disturbances: if they do, the constant query loses most where the disturbances are "
+        "strongest.",
         "",
-        "| Evaluation | Min. distance [mm] | Steps to min. | Success |",
-        "|---|---|---|---|",
+        "| Distractors | Queries | Min. distance [mm] | Steps to min. | Success |",
+        "|---|---|---|---|---|",
     ]
-    for label, table in rows:
-        o = table["overall"]
-        lines.append(
-            f"| {label} | {_fmt(o['min_distance_mm'], 2)} | {_fmt(o['steps_to_min'], 1)} "
-            f"| {trial_stats.format_rate(o['success_rate'])} |"
-        )
-    if paired is not None:
+    paired_lines = []
+    for level in levels:
+        for label, table in (
+            ("the tool's position (the paper)", by_level[("tairnn", level)]),
+            ("constant", constant[level]),
+        ):
+            o = table["overall"]
+            lines.append(
+                f"| {level} | {label} | {_fmt(o['min_distance_mm'], 2)} | {_fmt(o['steps_to_min'], 1)} "
+                f"| {trial_stats.format_rate(o['success_rate'])} |"
+            )
+        paired = trial_stats.paired_by_trial(by_level[("tairnn", level)], constant[level])
+        if paired is not None:
+            paired_lines.append(
+                f"- `{level}`: {trial_stats.format_paired(paired)}; {paired['same']} of {paired['n']} trials "
+                "within 0.01 mm of each other."
+            )
+    if paired_lines:
         lines += [
             "",
-            f"Constant minus the paper's query, paired by trial: {trial_stats.format_paired(paired)}; "
-            f"{paired['same']} of {paired['n']} trials within 0.01 mm of each other. A difference within "
-            "about two standard errors of zero means that where the queries think the tool is does not "
-            "change where the policy takes it.",
+            "Constant minus the paper's query, paired by trial:",
+            "",
+            *paired_lines,
+            "",
+            "A difference within about two standard errors of zero means that where the queries think the tool "
+            "is does not change where the policy takes it.",
         ]
     return [*lines, ""]
 
@@ -401,8 +418,11 @@ def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) 
                     tables[model] = by_level[(model, level)]
             if (d / "run_info.json").is_file():
                 speeds.append(load_json(d / "run_info.json"))
-    constant_path = output_dir / CONSTANT_QUERY_DIR / "table1.json"
-    constant = load_json(constant_path) if constant_path.is_file() else None
+    constant = {
+        level: load_json(path)
+        for level in DISTRACTOR_LEVELS
+        if (path := output_dir / constant_query_dir_name(level) / "table1.json").is_file()
+    }
     train_info = []
     for model in MODELS:
         cfg_path = checkpoint_path(output_dir / "train" / model) / "train_config.json"
@@ -451,7 +471,7 @@ def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) 
         "motion explains at least half of the point's motion within trials (`attention_follows` in "
         "table1.json holds each point's R²).",
         "",
-        *constant_query_section(tables, constant),
+        *constant_query_section(by_level, constant),
         "## Figures (area II, first trial, the same initial state for both models)",
         "",
     ]
@@ -570,18 +590,19 @@ def run_demo(
         for level in levels
         for model in MODELS
     ]
-    eval_jobs.append(
+    eval_jobs += [
         EvalJob(
             checkpoint_path(output_dir / "train" / "tairnn"),
-            output_dir / CONSTANT_QUERY_DIR,
-            "paper",
+            output_dir / constant_query_dir_name(level),
+            level,
             trials_per_area,
             seed,
             steps,
             batch_size=batch_size,
             query_position="constant",
         )
-    )
+        for level in levels
+    ]
     timer.run(
         f"train {' + '.join(MODELS)}, eval ({', '.join(levels)})",
         lambda: train_and_evaluate(jobs, eval_jobs, force),

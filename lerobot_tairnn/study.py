@@ -1,7 +1,7 @@
 """`make study`: how SARNN and TAIRNN scale with the number of demonstrations, under three disturbance levels.
 
     python -m lerobot_tairnn.study [--output_dir outputs/study] [--demos 15 45 135] [--trials_per_area 10]
-                                   [--training_seeds 1000 2000 3000]
+                                   [--training_seeds 1000 2000 3000] [--constant_query]
 
 For each demonstration count N, records N expert episodes (distractors `paper`, the same seed base, so the
 smaller datasets are prefixes of the larger ones), trains each model once on them with the quick configs
@@ -20,6 +20,11 @@ configs' own get `-seed<S>` in their folder names: `<out>/train/<model>-<N>demos
 `<out>/<model>-<N>demos-seed<S>-<distractors>/`), and the report gives the mean and SD over the runs, each
 run per seed, and the TAIRNN - SARNN difference paired by seed.
 
+With `--constant_query`, every TAIRNN run is evaluated once more at every level with its queries reading a
+constant position instead of the tool's (`--policy.query_position=constant`, the ablation `make demo` runs):
+`<out>/tairnn-<N>demos[-seed<S>]-<distractors>-constant-query/`, paired by trial with the run's own
+evaluation in the report.
+
 Finished stages are reused. The run of `make demo` (`--demo_dir`, default outputs/demo) is reused for the
 count it recorded (15 by default): same recorder, seed and configs, so it is the same experiment.
 """
@@ -30,6 +35,7 @@ import json
 import logging
 import math
 import shutil
+import statistics
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -119,13 +125,14 @@ def adopt_demo_evaluation(
     trials_per_area: int,
     seed: int,
     steps: int,
+    policy_overrides: dict[str, Any] | None = None,
 ) -> bool:
     """Copy the demo's evaluation of `checkpoint` into `eval_dir` (without its saved frames) when it was made
     with the study's settings, so the study does not run it again. Returns whether it did."""
     settings = (checkpoint, distractors, trials_per_area, seed, steps)
-    if evaluation_complete(eval_dir, *settings, save_frames=False):
+    if evaluation_complete(eval_dir, *settings, save_frames=False, policy_overrides=policy_overrides):
         return False
-    if not evaluation_complete(demo_eval, *settings, save_frames=False):
+    if not evaluation_complete(demo_eval, *settings, save_frames=False, policy_overrides=policy_overrides):
         return False
     if Path(eval_dir).exists():
         shutil.rmtree(eval_dir)
@@ -268,9 +275,64 @@ def seed_sections(rows: list[dict], by_key: dict, levels: list[str], demos_list:
     return lines
 
 
-def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTimer, settings: dict) -> Path:
+def constant_query_sections(rows: list[dict], ablation_rows: list[dict], levels: list[str]) -> list[str]:
+    """The report's ablation: each TAIRNN run's evaluation with a constant query minus its own, paired by
+    trial, per count, seed and level; with several seeds also the mean ± SE of the per-seed differences."""
+    own = {(r["demos"], r["distractors"], r["seed"]): r["table"] for r in rows if r["model"] == "tairnn"}
+    paired: dict[tuple, dict] = {}
+    for r in ablation_rows:
+        key = (r["demos"], r["distractors"], r["seed"])
+        if key in own and (p := trial_stats.paired_by_trial(own[key], r["table"])) is not None:
+            paired[key] = p
+    if not paired:
+        return []
+    demos_list = sorted({n for n, _, _ in paired})
+    lines = [
+        "## TAIRNN with a constant query",
+        "",
+        "Each TAIRNN run evaluated again on the same trials with its queries reading the centre of the data's "
+        "positions whatever the tool does (`--policy.query_position=constant`): constant minus the run's own "
+        "evaluation in min distance, paired by trial (mean ± SE; in how many trials the constant query came "
+        "closer). Near zero: where the queries think the tool is does not change where the policy takes it.",
+        "",
+        *table_head("Demos", "Training seed", *levels),
+    ]
+    for n in demos_list:
+        for seed in sorted({sd for m, _, sd in paired if m == n}, key=lambda sd: sd or 0):
+            cells = [trial_stats.format_paired(paired.get((n, lv, seed))) for lv in levels]
+            lines.append(f"| {n} | {seed} | " + " | ".join(cells) + " |")
+    several = {
+        (n, lv): [p["mean"] for (m, level, _), p in paired.items() if m == n and level == lv]
+        for n in demos_list
+        for lv in levels
+    }
+    if any(len(d) > 1 for d in several.values()):
+        lines += [
+            "",
+            "Mean ± SE over the training seeds of the paired differences:",
+            "",
+            *table_head("Demos", *levels),
+        ]
+        for n in demos_list:
+            cells = []
+            for lv in levels:
+                d = several[(n, lv)]
+                se = statistics.stdev(d) / math.sqrt(len(d)) if len(d) > 1 else float("nan")
+                cells.append(f"{statistics.fmean(d):+.2f} ± {se:.2f} mm ({len(d)})" if d else "—")
+            lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
+def write_study_report(
+    output_dir: Path,
+    rows: list[dict],
+    timer: demo.StageTimer,
+    settings: dict,
+    ablation_rows: Sequence[dict] = (),
+) -> Path:
     """`<out>/report.md` from the evaluations in `rows` (dicts with model, demos, distractors, seed, table;
-    several rows per model, count and level when the study trained several seeds)."""
+    several rows per model, count and level when the study trained several seeds) and TAIRNN's evaluations
+    with a constant query in `ablation_rows` (the same keys)."""
     from lerobot_tairnn.figures import plot_data_efficiency
 
     output_dir = Path(output_dir)
@@ -354,6 +416,7 @@ def write_study_report(output_dir: Path, rows: list[dict], timer: demo.StageTime
         "",
         "TAIRNN meets the target with: " + (", ".join(met) if met else "none of the runs") + ".",
         "",
+        *constant_query_sections(rows, list(ablation_rows), levels),
         "## Stages",
         "",
         demo.stage_table(timer.stages, timer.ran),
@@ -387,12 +450,14 @@ def run_study(
     steps_growth: float = STEPS_GROWTH_PER_TRIPLING,
     training_seeds: Sequence[int] | None = None,
     train_flags: dict[str, Sequence[str]] | None = None,
+    constant_query: bool = False,
 ) -> Path:
     """The whole `make study` pipeline; returns the report path. `steps` is per evaluation trial; the
     training steps follow `training_steps` with `steps_growth` (0: the presets' steps for every count).
     `training_seeds` trains every model and count once per seed (default: the configs' own seed);
     `train_flags[model]` are lerobot-train flags added to that model's config (checked by
-    `training_jobs.check_train_flags`)."""
+    `training_jobs.check_train_flags`); `constant_query` evaluates every TAIRNN run once more at every level
+    with `--policy.query_position=constant`."""
     train_flags = {m: tuple((train_flags or {}).get(m, ())) for m in demo.MODELS}
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
@@ -405,7 +470,7 @@ def run_study(
         for s in dict.fromkeys(training_seeds or [None])
         for m in demo.MODELS
     ]
-    rows = []
+    rows, ablation_rows = [], []
     train_steps = {}
     for n in demos:
         train_steps[n] = {
@@ -444,31 +509,52 @@ def run_study(
             for m, s in runs
             if not (reuse_demo and s is None)
         ]
-        evaluations = []  # (row, job) in the report's order
-        for lv in levels:
-            for m, s in runs:
-                eval_dir = output_dir / run_name(m, n, lv, s)
-                checkpoint = checkpoint_path(train_dirs[m, s])
-                if reuse_demo and s is None:
-                    adopt_demo_evaluation(
-                        Path(demo_dir) / demo.eval_dir_name(m, lv),
-                        eval_dir,
-                        checkpoint,
+        # (row, job) in the report's order; then, when asked, TAIRNN's runs again with a constant query
+        evaluations, ablations = [], []
+        for query in (None, "constant") if constant_query else (None,):
+            for lv in levels:
+                for m, s in runs:
+                    if query is not None and m != "tairnn":
+                        continue
+                    job = EvalJob(
+                        checkpoint_path(train_dirs[m, s]),
+                        output_dir / (run_name(m, n, lv, s) + ("-constant-query" if query else "")),
                         lv,
                         trials_per_area,
                         seed,
                         steps,
+                        batch_size=batch_size,
+                        query_position=query,
                     )
-                row = {"model": m, "demos": n, "distractors": lv, "seed": config_seeds[m] if s is None else s}
-                job = EvalJob(checkpoint, eval_dir, lv, trials_per_area, seed, steps, batch_size=batch_size)
-                evaluations.append((row, job))
-        eval_jobs = [job for _, job in evaluations]
+                    if reuse_demo and s is None:
+                        adopt_demo_evaluation(
+                            Path(demo_dir)
+                            / (demo.constant_query_dir_name(lv) if query else demo.eval_dir_name(m, lv)),
+                            job.eval_dir,
+                            job.checkpoint,
+                            lv,
+                            trials_per_area,
+                            seed,
+                            steps,
+                            job.policy_overrides,
+                        )
+                    row = {
+                        "model": m,
+                        "demos": n,
+                        "distractors": lv,
+                        "seed": config_seeds[m] if s is None else s,
+                    }
+                    (ablations if query else evaluations).append((row, job))
+        eval_jobs = [job for _, job in evaluations + ablations]
         # Each run's evaluations start as soon as it has trained, beside the runs still training.
         timer.run(
             f"train + eval {n}" if jobs else f"eval {n}",
             lambda ts=jobs, es=eval_jobs: demo.train_and_evaluate(ts, es, force),
         )
         rows += [{**row, "table": demo.load_json(job.eval_dir / "table1.json")} for row, job in evaluations]
+        ablation_rows += [
+            {**row, "table": demo.load_json(job.eval_dir / "table1.json")} for row, job in ablations
+        ]
     settings = {
         "trials_per_area": trials_per_area,
         "seed": seed,
@@ -476,7 +562,7 @@ def run_study(
         "train_steps": train_steps,
         "train_flags": train_flags,
     }
-    report = write_study_report(output_dir, rows, timer, settings)
+    report = write_study_report(output_dir, rows, timer, settings, ablation_rows)
     log.info("report: %s", report)
     return report
 
@@ -507,6 +593,12 @@ def main(argv: Sequence[str] | None = None) -> None:
         help="train every model and count once per training seed, and report the mean and SD over the "
         "runs (default: the configs' seed, one run per cell); e.g. 1000 2000 3000",
     )
+    parser.add_argument(
+        "--constant_query",
+        action="store_true",
+        help="also evaluate every TAIRNN run at every level with its queries reading a constant position "
+        "(--policy.query_position=constant), and report the difference paired by trial",
+    )
     demo.add_run_arguments(parser)
     args = parser.parse_args(argv)
     try:
@@ -528,6 +620,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         args.steps_growth,
         args.training_seeds,
         train_flags,
+        args.constant_query,
     )
     print(f"wrote {report}")
 

@@ -8,7 +8,14 @@ import pytest
 from gym_forceps.hashes import code_sha256, constants_sha256, scene_sha256
 
 from lerobot_tairnn.camera_info import write_camera_info
-from lerobot_tairnn.demo import main, record_dataset, stage_table
+from lerobot_tairnn.demo import (
+    constant_query_dir_name,
+    constant_query_section,
+    main,
+    record_dataset,
+    stage_table,
+)
+from lerobot_tairnn.evaluate import build_table
 from lerobot_tairnn.predictive_rnn import cpu_has_native_bf16
 from lerobot_tairnn.record import recorder_sha256
 
@@ -155,3 +162,39 @@ def test_the_stage_table_counts_only_the_stages_of_this_invocation():
     assert "eval sarnn (paper)" not in table
     assert "| record | reused | 60.0 |" in table
     assert "**150.0** (2.5 min)" in table
+
+
+def _table(level: str, distances: list[float]) -> dict:
+    trials = [
+        {
+            "area": "I",
+            "seed": seed,
+            "trial_index": seed,
+            "min_distance_mm": d,
+            "steps_to_min": 10,
+            "success": d < 10,
+        }
+        for seed, d in enumerate(distances)
+    ]
+    return build_table("tairnn", "ckpt", level, trials)
+
+
+def test_the_constant_query_section_pairs_each_level_with_tairnns_own_evaluation():
+    by_level = {
+        ("tairnn", "paper"): _table("paper", [5.0, 12.0]),
+        ("tairnn", "strong"): _table("strong", [8.0, 20.0]),
+    }
+    constant = {"paper": _table("paper", [5.0, 12.0]), "strong": _table("strong", [14.0, 30.0])}
+    constant["none"] = _table("none", [1.0, 2.0])  # no evaluation of TAIRNN itself to pair it with
+    lines = constant_query_section(by_level, constant)
+    text = "\n".join(lines)
+    assert "| paper | constant | 8.50 ± 4.95 |" in text and "| strong | constant | 22.00 ± 11.31 |" in text
+    assert "- `paper`: +0.00 ± 0.00 mm (closer in 0 of 2); 2 of 2 trials within 0.01 mm" in text
+    assert "- `strong`: +8.00 ± 2.00 mm (closer in 0 of 2); 0 of 2 trials" in text
+    assert "| none |" not in text
+    assert constant_query_section(by_level, {}) == []
+    assert [constant_query_dir_name(lv) for lv in ("paper", "none", "strong")] == [
+        "tairnn-constant-query",
+        "tairnn-constant-query-none",
+        "tairnn-constant-query-strong",
+    ]

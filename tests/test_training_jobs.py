@@ -290,6 +290,14 @@ def test_the_study_copies_the_demos_evaluation_only_when_made_with_its_settings(
     assert (eval_dir / "table1.json").is_file() and not (eval_dir / "frames").exists()
     assert not study.adopt_demo_evaluation(demo_eval, eval_dir, *settings)  # already there
 
+    # the demo's constant-query evaluation is adopted as the study's constant-query one, never as its own
+    (demo_eval / "run_info.json").write_text(
+        json.dumps({**run, "policy_overrides": {"query_position": "constant"}})
+    )
+    ablation_dir = tmp_path / "study" / "sarnn-15demos-paper-constant-query"
+    assert not study.adopt_demo_evaluation(demo_eval, ablation_dir, *settings)
+    assert study.adopt_demo_evaluation(demo_eval, ablation_dir, *settings, {"query_position": "constant"})
+
 
 def test_the_study_trains_longer_the_more_demonstrations():
     from lerobot_tairnn.study import training_steps
@@ -323,7 +331,7 @@ def test_the_study_gives_each_model_the_same_steps_growing_with_the_data(tmp_pat
     monkeypatch.setattr(demo, "train_and_evaluate", lambda ts, es, force: jobs.extend(ts) or "ran")
     monkeypatch.setattr(demo, "load_json", lambda path: {})
     monkeypatch.setattr(
-        study, "write_study_report", lambda out, rows, timer, settings: captured.update(settings) or out
+        study, "write_study_report", lambda out, rows, timer, settings, *_: captured.update(settings) or out
     )
     study.run_study(tmp_path, demos=(15, 135), levels=("paper",), demo_dir=None)
     assert {(job.model, job.steps) for job in jobs} == {
@@ -360,7 +368,7 @@ def fake_study(tmp_path, monkeypatch, reuse_demo: bool, **kwargs) -> tuple[list,
     monkeypatch.setattr(demo, "record_dataset", lambda *args: "ran")
 
     def evaluate(js, force):
-        evals.extend((j.checkpoint, j.eval_dir) for j in js)
+        evals.extend((j.checkpoint, j.eval_dir, j.query_position) for j in js)
         return "ran"
 
     monkeypatch.setattr(
@@ -370,14 +378,18 @@ def fake_study(tmp_path, monkeypatch, reuse_demo: bool, **kwargs) -> tuple[list,
     monkeypatch.setattr(study, "demo_run_reusable", lambda *args: reuse_demo)
     monkeypatch.setattr(study, "adopt_demo_evaluation", lambda *args: False)
     monkeypatch.setattr(
-        study, "write_study_report", lambda out, rows, t, s: captured.update(rows=rows) or out
+        study,
+        "write_study_report",
+        lambda out, rows, t, s, ablation_rows: captured.update(rows=rows, ablation_rows=ablation_rows) or out,
     )
-    study.run_study(tmp_path / "study", levels=("paper",), demo_dir=tmp_path / "demo", **kwargs)
-    return jobs, evals, captured["rows"]
+    kwargs.setdefault("levels", ("paper",))
+    study.run_study(tmp_path / "study", demo_dir=tmp_path / "demo", **kwargs)
+    captured["evals"] = evals
+    return jobs, [e[:2] for e in evals], captured["rows"], captured
 
 
 def test_the_study_trains_and_evaluates_each_training_seed_in_its_own_folders(tmp_path, monkeypatch):
-    jobs, evals, rows = fake_study(tmp_path, monkeypatch, False, demos=(45,), training_seeds=(1000, 2000))
+    jobs, evals, rows, _ = fake_study(tmp_path, monkeypatch, False, demos=(45,), training_seeds=(1000, 2000))
     train = tmp_path / "study" / "train"
     # the configs' own seed keeps the one-seed study's folders (so they are reused); pairs are one seed
     assert [(j.model, j.seed, j.train_dir) for j in jobs] == [
@@ -403,12 +415,79 @@ def test_the_study_trains_and_evaluates_each_training_seed_in_its_own_folders(tm
 
 
 def test_the_study_trains_other_seeds_on_the_demos_data_beside_its_reused_runs(tmp_path, monkeypatch):
-    jobs, evals, _ = fake_study(tmp_path, monkeypatch, True, demos=(15,), training_seeds=(3000, 1000))
+    jobs, evals, _, _ = fake_study(tmp_path, monkeypatch, True, demos=(15,), training_seeds=(3000, 1000))
     assert [(j.model, j.seed, j.data_root) for j in jobs] == [
         ("sarnn", 3000, tmp_path / "demo" / "data"),
         ("tairnn", 3000, tmp_path / "demo" / "data"),
     ]
     assert evals[2][0] == tmp_path / "demo" / "train" / "sarnn" / "checkpoints" / "last" / "pretrained_model"
+
+
+def test_the_study_evaluates_every_tairnn_run_with_a_constant_query_when_asked(tmp_path, monkeypatch):
+    _, _, rows, captured = fake_study(
+        tmp_path, monkeypatch, False, demos=(45,), training_seeds=(1000, 2000), levels=("paper", "strong")
+    )
+    assert captured["ablation_rows"] == [] and {q for *_, q in captured["evals"]} == {None}
+    _, _, rows, captured = fake_study(
+        tmp_path,
+        monkeypatch,
+        False,
+        demos=(45,),
+        training_seeds=(1000, 2000),
+        levels=("paper", "strong"),
+        constant_query=True,
+    )
+    ablations = [(d.name, q) for _, d, q in captured["evals"] if q is not None]
+    assert ablations == [
+        ("tairnn-45demos-paper-constant-query", "constant"),
+        ("tairnn-45demos-seed2000-paper-constant-query", "constant"),
+        ("tairnn-45demos-strong-constant-query", "constant"),
+        ("tairnn-45demos-seed2000-strong-constant-query", "constant"),
+    ]
+    assert [(r["model"], r["seed"], r["distractors"]) for r in captured["ablation_rows"]] == [
+        ("tairnn", 1000, "paper"),
+        ("tairnn", 2000, "paper"),
+        ("tairnn", 1000, "strong"),
+        ("tairnn", 2000, "strong"),
+    ]
+    assert len(rows) == 8  # the runs' own evaluations are unchanged
+
+
+def test_the_study_report_pairs_each_constant_query_evaluation_with_its_runs_own(tmp_path):
+    from lerobot_tairnn import demo, study
+    from lerobot_tairnn.evaluate import build_table
+
+    def table(distances):
+        trials = [
+            {
+                "area": a,
+                "seed": i,
+                "trial_index": 0,
+                "min_distance_mm": d,
+                "steps_to_min": 9,
+                "success": d < 10,
+            }
+            for i, (a, d) in enumerate(zip(("I", "II", "III", "IV", "V"), distances, strict=True))
+        ]
+        return build_table("tairnn", "ckpt", "paper", trials)
+
+    def row(model, seed, distances):
+        return {"model": model, "demos": 45, "distractors": "paper", "seed": seed, "table": table(distances)}
+
+    rows = [row("sarnn", s, [9.0] * 5) for s in (1000, 2000)]
+    rows += [row("tairnn", 1000, [5.0, 6.0, 7.0, 8.0, 9.0]), row("tairnn", 2000, [5.0] * 5)]
+    ablation = [
+        row("tairnn", 1000, [6.0, 7.0, 8.0, 9.0, 10.0]),
+        row("tairnn", 2000, [4.0, 4.0, 5.0, 5.0, 6.0]),
+    ]
+    settings = {"trials_per_area": 1, "seed": 0, "steps": 100}
+    text = study.write_study_report(tmp_path, rows, demo.StageTimer(tmp_path), settings, ablation).read_text()
+    assert "## TAIRNN with a constant query" in text
+    assert "| 45 | 1000 | +1.00 ± 0.00 mm (closer in 0 of 5) |" in text
+    assert "| 45 | 2000 | -0.20 ± 0.37 mm (closer in 2 of 5) |" in text
+    assert "| 45 | +0.40 ± 0.60 mm (2) |" in text  # the mean of the two seeds' differences ± SE
+    plain = study.write_study_report(tmp_path, rows, demo.StageTimer(tmp_path), settings).read_text()
+    assert "constant query" not in plain
 
 
 def test_the_study_command_passes_the_training_seeds(monkeypatch, tmp_path):
@@ -420,11 +499,15 @@ def test_the_study_command_passes_the_training_seeds(monkeypatch, tmp_path):
     )
     study.main(["--demos", "15", "--training_seeds", "1000", "2000", "--output_dir", str(tmp_path)])
     assert captured["args"][0] == tmp_path and captured["args"][1] == [15]
-    assert captured["args"][-2] == [1000, 2000]
-    assert captured["args"][-1] == {"sarnn": (), "tairnn": ()}
-    study.main(["--output_dir", str(tmp_path), "--tairnn_flag=--policy.point_temperature=0.01"])
-    assert captured["args"][-2] is None  # the configs' own seed
-    assert captured["args"][-1] == {"sarnn": (), "tairnn": ("--policy.point_temperature=0.01",)}
+    assert captured["args"][-3] == [1000, 2000]
+    assert captured["args"][-2] == {"sarnn": (), "tairnn": ()}
+    assert captured["args"][-1] is False  # no constant-query evaluations unless asked
+    study.main(
+        ["--output_dir", str(tmp_path), "--tairnn_flag=--policy.point_temperature=0.01", "--constant_query"]
+    )
+    assert captured["args"][-3] is None  # the configs' own seed
+    assert captured["args"][-2] == {"sarnn": (), "tairnn": ("--policy.point_temperature=0.01",)}
+    assert captured["args"][-1] is True
     with pytest.raises(SystemExit):  # a usage error, before anything runs
         study.main(["--output_dir", str(tmp_path / "new"), "--sarnn_flag=--policy.point_temperature=0.01"])
     assert not (tmp_path / "new").exists()
