@@ -278,10 +278,12 @@ def seed_sections(rows: list[dict], by_key: dict, levels: list[str], demos_list:
 def constant_query_sections(rows: list[dict], ablation_rows: list[dict], levels: list[str]) -> list[str]:
     """The report's ablation: each TAIRNN run's evaluation with a constant query minus its own, paired by
     trial, per count, seed and level; with several seeds also the mean ± SE of the per-seed differences."""
-    own = {(r["demos"], r["distractors"], r["seed"]): r["table"] for r in rows if r["model"] == "tairnn"}
+    if not ablation_rows:
+        return []
+    own = {(r["demos"], r["distractors"], r.get("seed")): r["table"] for r in rows if r["model"] == "tairnn"}
     paired: dict[tuple, dict] = {}
     for r in ablation_rows:
-        key = (r["demos"], r["distractors"], r["seed"])
+        key = (r["demos"], r["distractors"], r.get("seed"))
         if key in own and (p := trial_stats.paired_by_trial(own[key], r["table"])) is not None:
             paired[key] = p
     if not paired:
