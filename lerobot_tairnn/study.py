@@ -300,11 +300,11 @@ def constant_query_sections(rows: list[dict], ablation_rows: list[dict], levels:
         *table_head("Demos", "Training seed", *levels),
     ]
     for n in demos_list:
-        for seed in sorted({sd for m, _, sd in paired if m == n}, key=lambda sd: sd or 0):
+        for seed in sorted({sd for count, _, sd in paired if count == n}, key=lambda sd: sd or 0):
             cells = [trial_stats.format_paired(paired.get((n, lv, seed))) for lv in levels]
             lines.append(f"| {n} | {seed} | " + " | ".join(cells) + " |")
     several = {
-        (n, lv): [p["mean"] for (m, level, _), p in paired.items() if m == n and level == lv]
+        (n, lv): [p["mean"] for (count, level, _), p in paired.items() if count == n and level == lv]
         for n in demos_list
         for lv in levels
     }
