@@ -35,7 +35,6 @@ import json
 import logging
 import math
 import shutil
-import statistics
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -319,8 +318,10 @@ def constant_query_sections(rows: list[dict], ablation_rows: list[dict], levels:
             cells = []
             for lv in levels:
                 d = several[(n, lv)]
-                se = statistics.stdev(d) / math.sqrt(len(d)) if len(d) > 1 else float("nan")
-                cells.append(f"{statistics.fmean(d):+.2f} ± {se:.2f} mm ({len(d)})" if d else "—")
+                stat = trial_stats.mean_sd(d)
+                se = stat["sd"] / math.sqrt(len(d)) if len(d) > 1 else float("nan")
+                difference = {"mean": stat["mean"], "se": se}
+                cells.append(f"{trial_stats.format_difference(difference)} mm ({len(d)})" if d else "—")
             lines.append(f"| {n} | " + " | ".join(cells) + " |")
     return [*lines, ""]
 
