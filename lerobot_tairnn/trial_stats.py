@@ -266,7 +266,7 @@ def format_paired(paired: Mapping[str, Any] | None) -> str:
     """`"-8.89 ± 2.30 mm (closer in 36 of 50)"`: `paired_by_trial`'s mean ± SE."""
     if paired is None:
         return "—"
-    return f"{paired['mean']:+.2f} ± {paired['se']:.2f} mm (closer in {paired['closer']} of {paired['n']})"
+    return f"{format_signed(paired['mean'])} ± {paired['se']:.2f} mm (closer in {paired['closer']} of {paired['n']})"
 
 
 def format_mean_sd(stat: Mapping[str, float], digits: int) -> str:
@@ -281,10 +281,15 @@ def format_rate_mean_sd(stat: Mapping[str, float]) -> str:
     return f"{100 * stat['mean']:.1f} ± {100 * stat['sd']:.1f} %"
 
 
+def format_signed(value: float) -> str:
+    """`"+2.17"`, and `"+0.00"` for a difference that rounds to zero from below (Python prints `"-0.00"`)."""
+    return f"{round(value, 2) + 0.0:+.2f}"
+
+
 def format_difference(difference: Mapping[str, Any]) -> str:
     """`"+2.17 ± 2.55"`: `over_training_seeds`' paired difference, mean ± SE (no SE from a single seed)."""
     spread = f" ± {difference['se']:.2f}" if np.isfinite(difference["se"]) else ""
-    return f"{difference['mean']:+.2f}{spread}"
+    return f"{format_signed(difference['mean'])}{spread}"
 
 
 def format_rate(rate: float | None) -> str:

@@ -274,6 +274,15 @@ def test_paired_by_trial_matches_trials_by_their_seed():
     assert trial_stats.paired_by_trial(first, {"trials": [{"seed": 9, "min_distance_mm": 1.0}]}) is None
 
 
+def test_differences_that_round_to_zero_print_without_a_minus_sign():
+    # equal trials but for float noise, as a checkpoint evaluated twice with an inert override gives
+    first = {"trials": [{"seed": s, "min_distance_mm": 10.0} for s in (1, 2)]}
+    second = {"trials": [{"seed": s, "min_distance_mm": 10.0 - 1e-9} for s in (1, 2)]}
+    assert trial_stats.format_paired(trial_stats.paired_by_trial(first, second)).startswith("+0.00 ± 0.00")
+    assert trial_stats.format_difference({"mean": -0.004, "se": 0.1}) == "+0.00 ± 0.10"
+    assert trial_stats.format_difference({"mean": -0.006, "se": float("nan")}) == "-0.01"
+
+
 def test_trial_seeds_are_model_independent_and_distinct():
     a = evaluate.trial_specs(3, seed=0)
     b = evaluate.trial_specs(3, seed=0)
