@@ -277,8 +277,6 @@ def seed_sections(rows: list[dict], by_key: dict, levels: list[str], demos_list:
 def constant_query_sections(rows: list[dict], ablation_rows: list[dict], levels: list[str]) -> list[str]:
     """The report's ablation: each TAIRNN run's evaluation with a constant query minus its own, paired by
     trial, per count, seed and level; with several seeds also the mean ± SE of the per-seed differences."""
-    if not ablation_rows:
-        return []
     own = {(r["demos"], r["distractors"], r.get("seed")): r["table"] for r in rows if r["model"] == "tairnn"}
     paired: dict[tuple, dict] = {}
     for r in ablation_rows:
@@ -318,9 +316,7 @@ def constant_query_sections(rows: list[dict], ablation_rows: list[dict], levels:
             cells = []
             for lv in levels:
                 d = several[(n, lv)]
-                stat = trial_stats.mean_sd(d)
-                se = stat["sd"] / math.sqrt(len(d)) if len(d) > 1 else float("nan")
-                difference = {"mean": stat["mean"], "se": se}
+                difference = trial_stats.mean_se(d)
                 cells.append(f"{trial_stats.format_difference(difference)} mm ({len(d)})" if d else "—")
             lines.append(f"| {n} | " + " | ".join(cells) + " |")
     return [*lines, ""]

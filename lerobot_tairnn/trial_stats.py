@@ -82,6 +82,14 @@ def mean_sd(values: Iterable[float]) -> dict[str, float]:
     return {"mean": float(np.mean(v)), "sd": sd}
 
 
+def mean_se(values: Iterable[float]) -> dict[str, float]:
+    """`{"mean": m, "se": SD / sqrt(n)}` of paired differences; the SE is NaN for fewer than two."""
+    v = list(values)
+    stat = mean_sd(v)
+    se = stat["sd"] / np.sqrt(len(v)) if len(v) > 1 else float("nan")
+    return {"mean": stat["mean"], "se": float(se)}
+
+
 def summarize_trials(trials: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Summary of a group of trials: mean/SD of min distance and steps to min, success rate and n."""
     return {
@@ -235,9 +243,8 @@ def over_training_seeds(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         distance = {name: distance_by_unique_seed(by_model[name]) for name in (first, second)}
         seeds = sorted(distance[first].keys() & distance[second].keys())
         if seeds:
-            stat = mean_sd(distance[second][s] - distance[first][s] for s in seeds)
-            se = stat["sd"] / np.sqrt(len(seeds)) if len(seeds) > 1 else float("nan")
-            difference = {"models": [first, second], "seeds": seeds, "mean": stat["mean"], "se": float(se)}
+            stat = mean_se(distance[second][s] - distance[first][s] for s in seeds)
+            difference = {"models": [first, second], "seeds": seeds, **stat}
     return {"models": models, "difference": difference}
 
 
@@ -252,11 +259,9 @@ def paired_by_trial(first: Mapping[str, Any], second: Mapping[str, Any]) -> dict
     )
     if d.size == 0:
         return None
-    se = float(np.std(d, ddof=1) / np.sqrt(d.size)) if d.size > 1 else float("nan")
     return {
         "n": int(d.size),
-        "mean": float(d.mean()),
-        "se": se,
+        **mean_se(d),
         "closer": int((d < -0.01).sum()),
         "same": int((np.abs(d) <= 0.01).sum()),
     }
