@@ -27,6 +27,10 @@ class ForcepsEnvConfig(EnvConfig):
         distractors: visual disturbances, "none", "paper" (tool shadow, glare, light variation) or
             "strong" (adds moving lights, extra shadows, blood-like patches and distractor objects).
         action_dim: 7 for the absolute next tool pose (the paper's action), 8 to add a gripper opening.
+        hide_tool_from_step: from this control step on (0: from the first frame) the frames leave the tool
+            and its shadow out, as when it leaves the endoscope's view, while it still acts and `agent_pos`
+            still reports it: a test of what a policy takes from the robot's own position. None (the default)
+            always shows it.
     """
 
     task: str | None = "ForcepsApproach-v0"
@@ -37,6 +41,7 @@ class ForcepsEnvConfig(EnvConfig):
     distractors: str = "paper"
     action_dim: int = 7
     render_mode: str = "rgb_array"
+    hide_tool_from_step: int | None = None
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(
         default_factory=lambda: {ACTION: ACTION, "agent_pos": OBS_STATE, "pixels": OBS_IMAGE}
@@ -50,6 +55,11 @@ class ForcepsEnvConfig(EnvConfig):
         if self.action_dim not in (7, 8):
             raise ValueError(
                 f"--env.action_dim must be 7 (pose) or 8 (pose + gripper), got {self.action_dim}."
+            )
+        if self.hide_tool_from_step is not None and self.hide_tool_from_step < 0:
+            raise ValueError(
+                f"--env.hide_tool_from_step must be a control step >= 0 (or unset: never hide the tool), got "
+                f"{self.hide_tool_from_step}."
             )
         self.features = {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(self.action_dim,)),
@@ -72,5 +82,6 @@ class ForcepsEnvConfig(EnvConfig):
             "distractors": self.distractors,
             "action_dim": self.action_dim,
             "render_mode": self.render_mode,
+            "hide_tool_from_step": self.hide_tool_from_step,
             "max_episode_steps": self.max_episode_steps,
         }

@@ -9,7 +9,8 @@ Example:
         --output_dir=outputs/eval/tairnn --eval.trials_per_area=3 --env.distractors=paper --save_frames=true
 
 Writes to `--output_dir`:
-    table1.json   {"model", "checkpoint", "distractors", "areas": {"I": summary, ...}, "overall": summary,
+    table1.json   {"model", "checkpoint", "distractors", "hide_tool_from_step" (None: the tool in view),
+                   "areas": {"I": summary, ...}, "overall": summary,
                    "attention": spread, "trials": [trial, ...]}; summary = {"min_distance_mm": {"mean", "sd"},
                    "steps_to_min": {"mean", "sd"}, "success_rate", "n"}; spread = how far each attention
                    point follows the scene, and how many never do (`trial_stats.attention_spread`).
@@ -79,11 +80,16 @@ class EnvArgs:
         distractors: visual disturbances: "none", "paper" (tool shadow, glare, light changes) or "strong".
         steps: control steps per trial (the paper's 100; smaller only for quick tests).
         fps: control rate in Hz the env simulates (the paper's ~18 Hz recording rate).
+        hide_tool_from_step: from this control step on (0: from the first frame) the frames leave the tool
+            and its shadow out while the state still reports its pose, as when it leaves the endoscope's
+            view: what a policy does with only the robot's own position to tell it where the tool is. None
+            (the default) always shows it. table1.json and run_info.json record it.
     """
 
     distractors: str = "paper"
     steps: int = 100
     fps: float = 18.0
+    hide_tool_from_step: int | None = None
 
 
 @dataclass
@@ -280,6 +286,7 @@ def make_envs(
     width: int = 64,
     fps: float = 18.0,
     action_dim: int = 7,
+    hide_tool_from_step: int | None = None,
 ) -> list:
     """`n` independent forceps approach envs (plain gym envs: each is reset with its own area and seed)."""
     import gym_forceps  # noqa: F401  (registers the gym ids)
@@ -296,6 +303,7 @@ def make_envs(
             distractors=distractors,
             action_dim=action_dim,
             max_episode_steps=steps,
+            hide_tool_from_step=hide_tool_from_step,
         )
         for _ in range(n)
     ]
@@ -488,13 +496,16 @@ def run_batch(
     return trials, saved
 
 
-def build_table(model: str, checkpoint: str, distractors: str, trials: list[dict]) -> dict[str, Any]:
+def build_table(
+    model: str, checkpoint: str, distractors: str, trials: list[dict], hide_tool_from_step: int | None = None
+) -> dict[str, Any]:
     """The `table1.json` dict: per-area and overall summaries plus the trial records."""
     per_area, overall = trial_stats.summarize_by_area(trials)
     return {
         "model": model,
         "checkpoint": checkpoint,
         "distractors": distractors,
+        "hide_tool_from_step": hide_tool_from_step,
         "areas": per_area,
         "overall": overall,
         "attention": trial_stats.attention_spread(trials),
@@ -524,6 +535,7 @@ def evaluate_policy(
     progress: bool = True,
     torch_threads: int = 1,
     policy_overrides: dict[str, Any] | None = None,
+    hide_tool_from_step: int | None = None,
 ) -> dict[str, Any]:
     """Evaluate a loaded policy on all areas and write table1.json/.md, run_info.json (and frames/).
 
@@ -551,7 +563,9 @@ def evaluate_policy(
     if torch_threads > 0:
         torch.set_num_threads(torch_threads)
     start = time.perf_counter()
-    envs = make_envs(batch_size, distractors, steps, fps=fps, **env_shape)
+    envs = make_envs(
+        batch_size, distractors, steps, fps=fps, hide_tool_from_step=hide_tool_from_step, **env_shape
+    )
     frames_wanted = {area: save_frames for area in AREAS}
     trials: list[dict] = []
     try:
@@ -590,12 +604,13 @@ def evaluate_policy(
     wall_s = time.perf_counter() - start
 
     trials.sort(key=lambda t: (AREAS.index(t["area"]), t["trial_index"]))
-    table = build_table(model, checkpoint, distractors, trials)
+    table = build_table(model, checkpoint, distractors, trials, hide_tool_from_step)
     write_outputs(table, output_dir)
     run_info = {
         "model": model,
         "checkpoint": checkpoint,
         "distractors": distractors,
+        "hide_tool_from_step": hide_tool_from_step,
         "steps": steps,
         "trials_per_area": trials_per_area,
         "seed": seed,
@@ -626,6 +641,11 @@ def evaluate_checkpoint(cfg: ForcepsEvalConfig, progress: bool = True) -> dict[s
         raise ValueError("--output_dir is required")
     if cfg.env.distractors not in DISTRACTOR_LEVELS:
         raise ValueError(f"--env.distractors must be one of {DISTRACTOR_LEVELS}, got {cfg.env.distractors!r}")
+    hide = cfg.env.hide_tool_from_step
+    if hide is not None and hide < 0:
+        raise ValueError(
+            f"--env.hide_tool_from_step must be a control step >= 0 (or unset: never), got {hide}"
+        )
     checkpoint = resolve_checkpoint(cfg.policy.path)
     overrides = {} if cfg.policy.query_position is None else {"query_position": cfg.policy.query_position}
     policy, preprocessor, postprocessor, policy_cfg = load_policy(checkpoint, cfg.policy.device, overrides)
@@ -652,6 +672,7 @@ def evaluate_checkpoint(cfg: ForcepsEvalConfig, progress: bool = True) -> dict[s
         progress=progress,
         torch_threads=cfg.eval.torch_threads,
         policy_overrides=overrides,
+        hide_tool_from_step=cfg.env.hide_tool_from_step,
     )
 
 

@@ -35,8 +35,8 @@ def evaluation_complete(
 ) -> bool:
     """Whether `eval_dir` holds an evaluation of this checkpoint with these settings, newer than it, made on
     the installed simulation (scene, constants, code) with the checkpoint's own `use_amp` (what the evaluator
-    now does by default) and with the config fields `policy_overrides` set in place of the checkpoint's (none:
-    an ablation is not the checkpoint's own evaluation)."""
+    now does by default), with the config fields `policy_overrides` set in place of the checkpoint's (none:
+    an ablation is not the checkpoint's own evaluation) and with the tool in view."""
     from gym_forceps.hashes import compare_hashes
 
     from lerobot_tairnn.predictive_rnn import amp_runs_natively
@@ -57,6 +57,7 @@ def evaluation_complete(
         and run.get("steps") == steps
         and run.get("use_amp", False) == use_amp  # evaluations from before the flag ran in fp32
         and run.get("policy_overrides", {}) == (policy_overrides or {})
+        and run.get("hide_tool_from_step") is None  # the pipelines evaluate with the tool in view
         and "scene_sha256" in run
         # evaluations from before the constants and code hashes are trusted, as their datasets are
         and not compare_hashes(run)[0]

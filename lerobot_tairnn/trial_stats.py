@@ -304,6 +304,12 @@ def format_rate(rate: float | None) -> str:
     return f"{100 * rate:.0f} %"
 
 
+def tool_hidden_phrase(table: Mapping[str, Any]) -> str:
+    """ ", tool hidden from step N" for an evaluation whose frames left the tool out, else ""."""
+    step = table.get("hide_tool_from_step")
+    return "" if step is None else f", tool hidden from step {step}"
+
+
 def table1_markdown(table: Mapping[str, Any], title: str | None = None) -> str:
     """The paper's Table I layout for one model: metric rows, columns I..V and Overall, plus success rate.
 
@@ -316,7 +322,7 @@ def table1_markdown(table: Mapping[str, Any], title: str | None = None) -> str:
     if title is None:
         title = (
             f"Performance on the approach task, {table.get('model', '?').upper()}, "
-            f"distractors `{table.get('distractors', '?')}` (mean ± SD)"
+            f"distractors `{table.get('distractors', '?')}`{tool_hidden_phrase(table)} (mean ± SD)"
         )
     lines += [f"**{title}**", ""]
     lines.append("| Metric | " + " | ".join(columns) + " |")

@@ -6,6 +6,7 @@ import tempfile
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # nothing may come from the Hub in tests
 
+import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 SMALL_REPO_ID = "local/test_forceps_small"
@@ -37,3 +38,15 @@ def small_dataset(tmp_path_factory):
         ]
     )
     return SMALL_REPO_ID, root
+
+
+def count_steel_grey_pixels(frame: np.ndarray) -> int:
+    img = frame.astype(int)
+    return int(((np.ptp(img, axis=-1) < 25) & (img.max(-1) > 60) & (img.max(-1) < 200)).sum())
+
+
+@pytest.fixture
+def steel_grey_pixels():
+    """Counts a frame's pixels of the tool's grey steel (the mat is red, the sphere pale, the drape dark
+    green): well over 50 with the tool in view, under 15 without it, at every disturbance level."""
+    return count_steel_grey_pixels

@@ -291,6 +291,50 @@ def test_tool_in_view():
     e.close()
 
 
+def test_hide_tool_from_step_leaves_the_tool_out_of_the_frames_only(steel_grey_pixels):
+    shown, hidden = ForcepsEnv(), ForcepsEnv(hide_tool_from_step=2)
+    frames = {}
+    for name, e in (("shown", shown), ("hidden", hidden)):
+        obs, info = e.reset(seed=3, options={"initial_area": "IV"})
+        target = hold(e)
+        target[:3] += [-0.01, 0.01, -0.01]
+        steps = [(obs, info)] + [e.step(target)[::4] for _ in range(4)]
+        frames[name] = steps
+    for t, ((obs_s, info_s), (obs_h, info_h)) in enumerate(
+        zip(frames["shown"], frames["hidden"], strict=True)
+    ):
+        # The tool still moves and reports its pose: only what the camera shows changes, from step 2 on.
+        np.testing.assert_array_equal(obs_s["agent_pos"], obs_h["agent_pos"])
+        assert info_s == info_h
+        if t < 2:
+            np.testing.assert_array_equal(obs_s["pixels"], obs_h["pixels"])
+        else:
+            assert steel_grey_pixels(obs_s["pixels"]) > 50 and steel_grey_pixels(obs_h["pixels"]) < 15
+    shown.close()
+    hidden.close()
+    never = ForcepsEnv(hide_tool_from_step=0)
+    assert steel_grey_pixels(never.reset(seed=3)[0]["pixels"]) < 15
+    never.close()
+    for bad in (-1, True):
+        with pytest.raises(ValueError, match="hide_tool_from_step"):
+            ForcepsEnv(hide_tool_from_step=bad)
+
+
+def test_lerobots_env_factory_passes_hide_tool_from_step_on(steel_grey_pixels):
+    from lerobot.envs.factory import make_env
+
+    from lerobot_tairnn.env_config import ForcepsEnvConfig
+
+    envs = make_env(ForcepsEnvConfig(hide_tool_from_step=0), n_envs=1)
+    (vector,) = envs["forceps"].values()
+    obs, _ = vector.reset(seed=[0])
+    assert vector.envs[0].unwrapped.hide_tool_from_step == 0 and steel_grey_pixels(obs["pixels"][0]) < 15
+    vector.close()
+    assert ForcepsEnvConfig().gym_kwargs["hide_tool_from_step"] is None
+    with pytest.raises(ValueError, match="--env.hide_tool_from_step"):
+        ForcepsEnvConfig(hide_tool_from_step=-3)
+
+
 def test_missing_gl_names_the_debian_packages(monkeypatch):
     import mujoco
 

@@ -313,8 +313,10 @@ def test_table1_json_layout(tmp_path):
     evaluate.write_outputs(_synthetic_table(), tmp_path)
     table = json.loads((tmp_path / "table1.json").read_text())
     assert list(table) == [
-        "model", "checkpoint", "distractors", "areas", "overall", "attention", "attention_follows", "trials"
+        "model", "checkpoint", "distractors", "hide_tool_from_step", "areas", "overall", "attention",
+        "attention_follows", "trials",
     ]  # fmt: skip
+    assert table["hide_tool_from_step"] is None
     assert table["model"] == "tairnn" and table["distractors"] == "paper"
     assert list(table["areas"]) == list(AREAS)
     for summary in [*table["areas"].values(), table["overall"]]:
@@ -485,6 +487,37 @@ def test_evaluator_loop_on_real_env(tmp_path):
             assert str(npz["area"]) == area
     info = json.loads((tmp_path / "run_info.json").read_text())
     assert info["trials_per_s"] > 0
+
+
+def test_an_evaluation_with_the_tool_hidden_says_so_and_its_frames_show_no_tool(tmp_path, steel_grey_pixels):
+    import draccus
+
+    evaluate.evaluate_policy(
+        ScriptedMover(),
+        tmp_path,
+        model="tairnn",
+        checkpoint="stand-in",
+        steps=3,
+        trials_per_area=1,
+        save_frames=True,
+        progress=False,
+        hide_tool_from_step=1,
+    )
+    table = json.loads((tmp_path / "table1.json").read_text())
+    assert table["hide_tool_from_step"] == 1
+    assert json.loads((tmp_path / "run_info.json").read_text())["hide_tool_from_step"] == 1
+    assert "tool hidden from step 1" in (tmp_path / "table1.md").read_text()
+    # Frame t is what the policy saw before action t: the reset frame shows the tool, the later ones do not.
+    with np.load(tmp_path / "frames" / "I.npz", allow_pickle=False) as npz:
+        grey = [steel_grey_pixels(frame) for frame in npz["frames"]]
+    assert grey[0] > 50 and max(grey[1:]) < 15
+    assert all(len(t["distance_mm"]) == 3 for t in table["trials"])
+    cfg = draccus.parse(evaluate.ForcepsEvalConfig, args=["--policy.path=x", "--env.hide_tool_from_step=0"])
+    assert cfg.env.hide_tool_from_step == 0
+    with pytest.raises(ValueError, match="hide_tool_from_step"):
+        evaluate.evaluate_checkpoint(
+            draccus.parse(evaluate.ForcepsEvalConfig, args=["--output_dir=o", "--env.hide_tool_from_step=-2"])
+        )
 
 
 def test_closest_approach_script_gives_the_offset_at_each_trials_minimum(tmp_path, capsys, monkeypatch):

@@ -79,3 +79,11 @@ def test_an_ablation_is_asked_for_by_flag_and_kept_apart_from_the_checkpoints_ow
     own = EvalJob(tmp_path / "ckpt", tmp_path / "tairnn", "paper", 10)
     fake_evaluation(own)
     assert EvalJob(own.checkpoint, own.eval_dir, "paper", 10, query_position="constant").command() is not None
+
+
+def test_an_evaluation_with_the_tool_hidden_is_not_taken_for_the_checkpoints_own(tmp_path):
+    job = EvalJob(tmp_path / "ckpt", tmp_path / "sarnn", "paper", 10)
+    fake_evaluation(job)
+    info = job.eval_dir / "run_info.json"
+    info.write_text(json.dumps({**json.loads(info.read_text()), "hide_tool_from_step": 0}))
+    assert not job.finished()

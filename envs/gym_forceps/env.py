@@ -26,6 +26,10 @@ EGL_HINT = (
 )
 
 
+# Not among the groups a default scene option draws (0-2), so only the env's own options decide on the tool.
+TOOL_GEOM_GROUP = 5
+
+
 class ForcepsEnv(gym.Env):
     """Forceps approach / pick-and-place in MuJoCo.
 
@@ -54,6 +58,11 @@ class ForcepsEnv(gym.Env):
     gripper open and no jaw touching it; both latch), initial_area ("I".."V") and tool_in_view (the tip
     projects into the image, in front of the camera).
 
+    hide_tool_from_step: from this control step on (0: from the frame `reset()` returns), the tool (jaws,
+    clevis and shaft) is left out of the rendered frames, and so is its shadow, as when it leaves the
+    endoscope's view or smoke hides it; it still moves, touches the sphere and reports its pose in
+    `agent_pos`. None (the default) always shows it.
+
     reset(options={"initial_area": "III"}) puts the sphere in that area (paper Fig. 4; sampled uniformly
     otherwise); other option keys are ignored. The renderer is created at the first render, so the env
     can be built in a parent process of AsyncVectorEnv.
@@ -70,6 +79,7 @@ class ForcepsEnv(gym.Env):
         distractors: str = "paper",
         action_dim: int = 7,
         render_mode: str = "rgb_array",
+        hide_tool_from_step: int | None = None,
     ):
         if task not in tasks.TASKS:
             raise ValueError(f"task must be one of {tasks.TASKS}, got {task!r}")
@@ -77,6 +87,13 @@ class ForcepsEnv(gym.Env):
             raise ValueError(f"action_dim must be 7 or 8, got {action_dim}")
         if render_mode != "rgb_array":
             raise ValueError(f"render_mode must be 'rgb_array', got {render_mode!r}")
+        if hide_tool_from_step is not None and (
+            isinstance(hide_tool_from_step, bool) or hide_tool_from_step < 0
+        ):
+            raise ValueError(
+                f"hide_tool_from_step must be a control step >= 0 or None (never hide), got {hide_tool_from_step!r}"
+            )
+        self.hide_tool_from_step = None if hide_tool_from_step is None else int(hide_tool_from_step)
         self.task, self.action_dim, self.render_mode = task, action_dim, render_mode
         # LeRobot's rollout asks every env of its vector env for this; in an AsyncVectorEnv a missing
         # attribute ends the worker, and the rollout with it.
@@ -105,6 +122,16 @@ class ForcepsEnv(gym.Env):
         self._jaw_qpos = [m.jnt_qposadr[name2id(mujoco.mjtObj.mjOBJ_JOINT, n)] for n in jaws]
         self._jaw_geoms = [name2id(mujoco.mjtObj.mjOBJ_GEOM, n) for n in jaws]
         self._sphere_geom = name2id(mujoco.mjtObj.mjOBJ_GEOM, "sphere")
+        self._scene_options = None
+        if self.hide_tool_from_step is not None:
+            # A geom group of its own lets one scene option leave the tool out of a frame and the other keep it;
+            # groups only decide what is drawn, never what collides.
+            tool_geoms = [name2id(mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("clevis", "shaft", *jaws)]
+            m.geom_group[tool_geoms] = TOOL_GEOM_GROUP
+            shown, hidden = mujoco.MjvOption(), mujoco.MjvOption()
+            shown.geomgroup[TOOL_GEOM_GROUP] = 1
+            hidden.geomgroup[TOOL_GEOM_GROUP] = 0
+            self._scene_options = (shown, hidden)
         self._distractors = tasks.Distractors(m, distractors)
         self.distractors = distractors
         mujoco.mj_forward(m, self.data)
@@ -188,7 +215,12 @@ class ForcepsEnv(gym.Env):
                 self._renderer = mujoco.Renderer(self.model, self.obs_height, self.obs_width)
             except Exception as exc:  # noqa: BLE001 - EGL/OSMesa failures surface as many types
                 raise RuntimeError(EGL_HINT.format(gl=os.environ.get("MUJOCO_GL"))) from exc
-        self._renderer.update_scene(self.data, camera=self._camera_id)
+        if self._scene_options is None:
+            self._renderer.update_scene(self.data, camera=self._camera_id)
+        else:
+            hidden = self._step_count >= self.hide_tool_from_step
+            option = self._scene_options[hidden]
+            self._renderer.update_scene(self.data, camera=self._camera_id, scene_option=option)
         return self._renderer.render()
 
     def close(self):

@@ -42,6 +42,9 @@ EQUIVALENT_HASHES = {
         "de793d79d9352eeb60b1fb008d67d6adc9ef708bd7983ef2d2948a043098a36a": (
             "2026-12-21, the expert's approach_steps (default 28-37 steps, the range it drew from before)"
         ),
+        "43fbe2568ba7bf6ff0a48b2d609b5bd5680a17facd17ad3fd11bd3acd4fd8f27": (
+            "2026-12-23, the env's hide_tool_from_step (default None: the tool is always drawn, as before)"
+        ),
     },
 }
 
