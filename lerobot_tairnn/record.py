@@ -61,7 +61,12 @@ INITIAL_AREA_MODES = ("random", "cycle")
 # at 250 (its registration in gym_forceps/__init__.py).
 MAX_APPROACH_STEPS = 130
 # Values of env settings added after the first release, for datasets whose camera_info.json predates them.
-LEGACY_ENV_SETTINGS = {"initial_areas": "random", "approach_variation": 1.0, "approach_steps": [28, 37]}
+LEGACY_ENV_SETTINGS = {
+    "initial_areas": "random",
+    "approach_variation": 1.0,
+    "approach_steps": [28, 37],
+    "hide_tool_from_step": None,
+}
 
 
 @dataclass
@@ -106,6 +111,10 @@ class RecordEnvConfig:
             areas I-V from the episode's seed, so 15 episodes may cover an area once or not at all.
             "cycle": episode i starts in area I-V in turn (i mod 5), so every 5 episodes cover each
             area once and 15 give the 3 per area of the paper's evaluation protocol.
+        hide_tool_from_step: from this control step of each episode on (0: from its first frame) the frames
+            leave the tool and its shadow out, as when it leaves the endoscope's view, while the states and
+            actions are the expert's as ever: demonstrations in which only the robot's own position says
+            where the tool is. None (the default) always shows it.
     """
 
     task: str = "ForcepsPickPlace-v0"
@@ -114,6 +123,7 @@ class RecordEnvConfig:
     observation_height: int = 64
     observation_width: int = 64
     initial_areas: str = "random"
+    hide_tool_from_step: int | None = None
 
 
 @dataclass
@@ -177,6 +187,11 @@ class RecordConfig:
             raise ValueError(
                 f"--env.initial_areas must be one of {INITIAL_AREA_MODES}, got {self.env.initial_areas!r}"
             )
+        if self.env.hide_tool_from_step is not None and self.env.hide_tool_from_step < 0:
+            raise ValueError(
+                f"--env.hide_tool_from_step must be a control step >= 0 (or unset: never hide the tool), got "
+                f"{self.env.hide_tool_from_step}"
+            )
         if self.dataset.num_episodes < 1:
             raise ValueError(f"--dataset.num_episodes must be >= 1, got {self.dataset.num_episodes}")
         if self.env.fps <= 0:
@@ -226,6 +241,7 @@ def env_settings(cfg: RecordConfig) -> dict:
         "approach_variation": cfg.expert.approach_variation,
         "approach_steps": list(cfg.expert.approach_steps),
         "initial_areas": cfg.env.initial_areas,
+        "hide_tool_from_step": cfg.env.hide_tool_from_step,
     }
 
 
@@ -244,6 +260,9 @@ RECORDER_DATA_FUNCTIONS = (
 EQUIVALENT_RECORDER_SHA256 = {
     "f804b2ba5a1d2fb6fb4735e6837cef0fea5c3e63c6e36d5b8ff41f2bac41efba": (
         "2026-12-21, --expert.approach_steps (default 28-37 steps, the range the expert drew from before)"
+    ),
+    "c25d12f641e518818896955c11c34d41468ebbc7179f9afebe0bea921cdd09e6": (
+        "2026-12-23, --env.hide_tool_from_step (default unset: the tool is always drawn, as before)"
     ),
 }
 RECORDER_PART = f"the recorder (lerobot_tairnn/record.py: {', '.join(RECORDER_DATA_FUNCTIONS)})"
@@ -319,6 +338,7 @@ def make_env(cfg: RecordEnvConfig):
         fps=float(cfg.fps),
         distractors=cfg.distractors,
         action_dim=8,
+        hide_tool_from_step=cfg.hide_tool_from_step,
     )
 
 

@@ -201,6 +201,7 @@ def test_existing_dataset_without_resume_is_left_intact(recorded):
         ("--env.initial_areas=cycle", "initial_areas"),
         ("--expert.approach_variation=0", "approach_variation"),
         ("--expert.approach_steps=[20, 60]", "approach_steps"),
+        ("--env.hide_tool_from_step=0", "hide_tool_from_step"),
     ],
 )
 def test_resume_with_other_settings_is_refused(recorded, flag, message):
@@ -304,6 +305,26 @@ def test_the_recorder_hash_follows_what_shapes_the_data(monkeypatch):
     monkeypatch.setattr(record, "episode_seed", episode_seed)
     assert recorder_sha256() == restated  # same tree as `reworded` without its docstring and comment
     assert restated != installed
+
+
+def test_demonstrations_with_the_tool_hidden_keep_the_experts_states_and_actions(recorded, tmp_path):
+    root = tmp_path / "hidden"
+    main(cli_args(root, 1, "--env.hide_tool_from_step=5"))
+    assert read_camera_info(root)["env"]["hide_tool_from_step"] == 5
+    hidden, shown = LeRobotDataset(REPO_ID, root=root), LeRobotDataset(REPO_ID, root=recorded[0])
+    for key in ("observation.state", "action"):
+        np.testing.assert_array_equal(trajectories(hidden)[0][key], trajectories(shown)[0][key])
+    # Pixels that differ by more than the video codec's noise from the recording with the tool in view:
+    # none before step 5, the tool's and its shadow's from then on.
+    changed = [
+        int(((hidden[i]["observation.image"] - shown[i]["observation.image"]).abs().amax(0) > 40 / 255).sum())
+        for i in range(12)
+    ]
+    assert max(changed[:5]) == 0 and min(changed[5:]) > 200, changed
+    with pytest.raises(Exception) as err:  # draccus wraps the config's ValueError in a ParsingError
+        main(cli_args(tmp_path / "bad", 1, "--env.hide_tool_from_step=-1"))
+    assert "--env.hide_tool_from_step must be a control step >= 0" in str(err.value.__cause__)
+    assert not (tmp_path / "bad").exists()
 
 
 def test_bad_initial_areas_is_refused(tmp_path):
