@@ -17,7 +17,11 @@ Stages (each is reused when its output is already complete, unless --force):
                 more at every level with its queries reading a constant position instead of the tool's
                 (--policy.query_position=constant) -> <out>/tairnn-constant-query[-<distractors>]/
                 table1.json: how much its attention, and its robustness to the disturbances, owe to the
-                robot's own position, the paper's idea.
+                robot's own position, the paper's idea. With --hide_tool_from_step N, SARNN, TAIRNN and
+                TAIRNN with the constant query are evaluated once more under paper with the frames leaving
+                the tool out from control step N on -> <out>/<model>-tool-hidden-<N>/,
+                <out>/tairnn-constant-query-tool-hidden-<N>/: what each does when only the robot's own
+                position says where the tool is.
     4. figures  Figs. 5-8 and rollout videos -> <out>/figures/
     5. report   <out>/report.md: Table I beside the paper's numbers, success rates, figures, the
                 disturbance comparison, the machine, the date and the wall time of every stage.
@@ -201,6 +205,20 @@ def eval_dir_name(model: str, distractors: str) -> str:
 def constant_query_dir_name(distractors: str) -> str:
     """Where TAIRNN's evaluation with a constant query under `distractors` goes."""
     return CONSTANT_QUERY_DIR if distractors == "paper" else f"{CONSTANT_QUERY_DIR}-{distractors}"
+
+
+def hidden_tool_dir_name(model: str, hide_tool_from_step: int, query_position: str | None = None) -> str:
+    """Where an evaluation with the tool hidden from `hide_tool_from_step` goes (under `paper`)."""
+    name = CONSTANT_QUERY_DIR if query_position == "constant" else model
+    return f"{name}-tool-hidden-{hide_tool_from_step}"
+
+
+# The evaluations of `--hide_tool_from_step`: (model, query_position) and how the report names each.
+HIDDEN_TOOL_RUNS = {
+    ("sarnn", None): "SARNN",
+    ("tairnn", None): "TAIRNN",
+    ("tairnn", "constant"): "TAIRNN, constant query",
+}
 
 
 def load_json(path: Path) -> dict[str, Any]:
@@ -405,6 +423,63 @@ def constant_query_section(by_level: dict[tuple[str, str], dict], constant: dict
     return [*lines, ""]
 
 
+def hidden_tool_section(
+    by_level: dict[tuple[str, str], dict], hidden: dict[tuple[str, str | None], dict], step: int | None
+) -> list[str]:
+    """The report's evaluations with the tool hidden from `step` (`hidden[(model, query_position)]`) beside
+    each model's own under `paper`, with the differences paired by trial."""
+    if step is None or not hidden:
+        return []
+    lines = [
+        f"## With the tool hidden from step {step}",
+        "",
+        "The same checkpoints on the same trials under `paper`, with the frames leaving the tool and its "
+        f"shadow out from control step {step} on (`--env.hide_tool_from_step={step}`), as when it leaves the "
+        "endoscope's view; the state still reports its pose. The paper gives the tool leaving the view as why "
+        "both models failed on its right-hand areas. Here nothing in the image says where the tool is, so an "
+        "attention point can only follow it through TAIRNN's queries, which read its position; with the "
+        "constant query nothing of the attention can.",
+        "",
+        "| Model | Tool | Min. distance [mm] | Steps to min. | Success | Success I-V "
+        "| Points following the sphere / the tool |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    rows = [
+        (label, "in view", by_level.get((model, "paper")))
+        for (model, q), label in HIDDEN_TOOL_RUNS.items()
+        if q is None
+    ]
+    rows += [(label, f"hidden from step {step}", hidden.get(key)) for key, label in HIDDEN_TOOL_RUNS.items()]
+    for label, tool, table in rows:
+        if table is None:
+            continue
+        o, follows = table["overall"], table.get("attention_follows")
+        followed = f"{follows['sphere_points']} / {follows['tool_points']}" if follows else "—"
+        per_area = [trial_stats.format_rate(table["areas"].get(a, {}).get("success_rate")) for a in AREAS]
+        lines.append(
+            f"| {label} | {tool} | {_fmt(o['min_distance_mm'], 2)} | {_fmt(o['steps_to_min'], 1)} "
+            f"| {trial_stats.format_rate(o['success_rate'])} | {' / '.join(per_area)} | {followed} |"
+        )
+    pairs = [
+        ("SARNN, hidden minus in view", by_level.get(("sarnn", "paper")), hidden.get(("sarnn", None))),
+        ("TAIRNN, hidden minus in view", by_level.get(("tairnn", "paper")), hidden.get(("tairnn", None))),
+        ("TAIRNN minus SARNN, both hidden", hidden.get(("sarnn", None)), hidden.get(("tairnn", None))),
+        (
+            "TAIRNN hidden, the constant query minus the paper's",
+            hidden.get(("tairnn", None)),
+            hidden.get(("tairnn", "constant")),
+        ),
+    ]
+    paired_lines = [
+        f"- {label}: {trial_stats.format_paired(paired)}."
+        for label, first, second in pairs
+        if first and second and (paired := trial_stats.paired_by_trial(first, second))
+    ]
+    if paired_lines:
+        lines += ["", "Paired by trial (minimum distance):", "", *paired_lines]
+    return [*lines, ""]
+
+
 def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) -> Path:
     """Write `<out>/report.md` from the saved evaluations, figures and stage times."""
     output_dir = Path(output_dir)
@@ -423,6 +498,13 @@ def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) 
         for level in DISTRACTOR_LEVELS
         if (path := output_dir / constant_query_dir_name(level) / "table1.json").is_file()
     }
+    step = settings.get("hide_tool_from_step")
+    hidden = {}
+    if step is not None:
+        for model, query_position in HIDDEN_TOOL_RUNS:
+            path = output_dir / hidden_tool_dir_name(model, step, query_position) / "table1.json"
+            if path.is_file():
+                hidden[(model, query_position)] = load_json(path)
     train_info = []
     for model in MODELS:
         cfg_path = checkpoint_path(output_dir / "train" / model) / "train_config.json"
@@ -472,6 +554,7 @@ def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) 
         "table1.json holds each point's R²).",
         "",
         *constant_query_section(by_level, constant),
+        *hidden_tool_section(by_level, hidden, step),
         "## Figures (area II, first trial, the same initial state for both models)",
         "",
     ]
@@ -552,10 +635,12 @@ def run_demo(
     config_dir: Path | None = None,
     training_steps: int | None = None,
     train_flags: dict[str, Sequence[str]] | None = None,
+    hide_tool_from_step: int | None = None,
 ) -> Path:
     """The whole `make demo` pipeline; returns the report path. `training_steps` overrides the quick
     configs' optimiser steps (None: what they set); `train_flags[model]` are lerobot-train flags added to that
-    model's config (checked by `check_train_flags`)."""
+    model's config (checked by `check_train_flags`); `hide_tool_from_step` adds the evaluations with the tool
+    hidden from that step (None: none)."""
     train_flags = {m: tuple((train_flags or {}).get(m, ())) for m in MODELS}
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
@@ -603,6 +688,23 @@ def run_demo(
         )
         for level in levels
     ]
+    if hide_tool_from_step is not None:
+        eval_jobs += [
+            EvalJob(
+                checkpoint_path(output_dir / "train" / model),
+                output_dir / hidden_tool_dir_name(model, hide_tool_from_step, query_position),
+                "paper",
+                trials_per_area,
+                seed,
+                steps,
+                save_frames=query_position is None,  # for lerobot-tairnn-figures on the hidden-tool trials
+                batch_size=batch_size,
+                query_position=query_position,
+                hide_tool_from_step=hide_tool_from_step,
+            )
+            for model, query_position in HIDDEN_TOOL_RUNS
+        ]
+        levels = (*levels, f"paper with the tool hidden from step {hide_tool_from_step}")
     timer.run(
         f"train {' + '.join(MODELS)}, eval ({', '.join(levels)})",
         lambda: train_and_evaluate(jobs, eval_jobs, force),
@@ -615,6 +717,7 @@ def run_demo(
         "steps": steps,
         "data_root": str(data_root),
         "train_flags": train_flags,
+        "hide_tool_from_step": hide_tool_from_step,
     }
     report = write_report(output_dir, timer, settings)
     log.info("report: %s", report)
@@ -675,8 +778,19 @@ def main(argv: Sequence[str] | None = None) -> None:
         help="optimiser steps of both trainings (default: the quick configs' steps); see the README's Speed "
         "section for what half of them costs on a CPU without bfloat16 instructions",
     )
+    parser.add_argument(
+        "--hide_tool_from_step",
+        type=int,
+        default=None,
+        metavar="N",
+        help="also evaluate SARNN, TAIRNN and TAIRNN with the constant query under paper with the frames "
+        "leaving the tool out from control step N on (0: throughout), paired by trial with their own "
+        "evaluations in the report",
+    )
     add_run_arguments(parser)
     args = parser.parse_args(argv)
+    if args.hide_tool_from_step is not None and args.hide_tool_from_step < 0:
+        parser.error(f"--hide_tool_from_step must be a control step >= 0, got {args.hide_tool_from_step}")
     try:
         train_flags = model_train_flags(args)
     except ValueError as err:
@@ -694,6 +808,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         args.config_dir,
         args.training_steps,
         train_flags,
+        args.hide_tool_from_step,
     )
     print(f"wrote {report}")
 

@@ -32,11 +32,13 @@ def evaluation_complete(
     steps: int,
     save_frames: bool,
     policy_overrides: dict[str, Any] | None = None,
+    hide_tool_from_step: int | None = None,
 ) -> bool:
     """Whether `eval_dir` holds an evaluation of this checkpoint with these settings, newer than it, made on
     the installed simulation (scene, constants, code) with the checkpoint's own `use_amp` (what the evaluator
     now does by default), with the config fields `policy_overrides` set in place of the checkpoint's (none:
-    an ablation is not the checkpoint's own evaluation) and with the tool in view."""
+    an ablation is not the checkpoint's own evaluation) and with the tool hidden from the same step (None: in
+    view throughout)."""
     from gym_forceps.hashes import compare_hashes
 
     from lerobot_tairnn.predictive_rnn import amp_runs_natively
@@ -57,7 +59,7 @@ def evaluation_complete(
         and run.get("steps") == steps
         and run.get("use_amp", False) == use_amp  # evaluations from before the flag ran in fp32
         and run.get("policy_overrides", {}) == (policy_overrides or {})
-        and run.get("hide_tool_from_step") is None  # the pipelines evaluate with the tool in view
+        and run.get("hide_tool_from_step") == hide_tool_from_step
         and "scene_sha256" in run
         # evaluations from before the constants and code hashes are trusted, as their datasets are
         and not compare_hashes(run)[0]
@@ -85,6 +87,8 @@ class EvalJob:
     batch_size: int = 5
     # TAIRNN's `query_position` in place of the checkpoint's (the ablation; see TAIRNNConfig); None keeps it.
     query_position: str | None = None
+    # The env's `hide_tool_from_step`: the frames leave the tool out from this step on; None shows it.
+    hide_tool_from_step: int | None = None
 
     @property
     def policy_overrides(self) -> dict[str, Any]:
@@ -108,6 +112,7 @@ class EvalJob:
             self.steps,
             self.save_frames,
             self.policy_overrides,
+            self.hide_tool_from_step,
         )
 
     def command(self, force: bool = False) -> list[str] | None:
@@ -132,6 +137,11 @@ class EvalJob:
             f"--save_frames={str(self.save_frames).lower()}",
             f"--output_dir={eval_dir}",
             *(f"--policy.{name}={value}" for name, value in self.policy_overrides.items()),
+            *(
+                []
+                if self.hide_tool_from_step is None
+                else [f"--env.hide_tool_from_step={self.hide_tool_from_step}"]
+            ),
         ]
 
 

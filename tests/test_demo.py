@@ -11,6 +11,8 @@ from lerobot_tairnn.camera_info import write_camera_info
 from lerobot_tairnn.demo import (
     constant_query_dir_name,
     constant_query_section,
+    hidden_tool_dir_name,
+    hidden_tool_section,
     main,
     record_dataset,
     stage_table,
@@ -47,6 +49,7 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
         "--train_flag=--policy.attention_loss_warmup_steps=1",
         "--tairnn_flag",
         "policy.future_pose_horizon=4",  # the config says 30
+        "--hide_tool_from_step=3",
     ]
     main(args)
     report = (out / "report.md").read_text()
@@ -63,6 +66,16 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
         "query_position": "constant"
     }
     assert json.loads((ablation / "table1.json").read_text())["overall"]["n"] == 5
+    # and all three once more with the tool hidden from step 3, paired by trial with their own evaluations
+    assert "With the tool hidden from step 3" in report and "TAIRNN, hidden minus in view" in report
+    for name, overrides in (
+        ("sarnn", {}),
+        ("tairnn", {}),
+        ("tairnn-constant-query", {"query_position": "constant"}),
+    ):
+        run_info = json.loads((out / f"{name}-tool-hidden-3" / "run_info.json").read_text())
+        assert (run_info["hide_tool_from_step"], run_info["policy_overrides"]) == (3, overrides)
+    assert json.loads((out / "sarnn" / "run_info.json").read_text())["hide_tool_from_step"] is None
     for model in ("sarnn", "tairnn"):
         table = json.loads((out / model / "table1.json").read_text())
         assert table["model"] == model
@@ -177,6 +190,32 @@ def _table(level: str, distances: list[float]) -> dict:
         for seed, d in enumerate(distances)
     ]
     return build_table("tairnn", "ckpt", level, trials)
+
+
+def test_the_hidden_tool_section_pairs_each_model_with_its_evaluation_in_view():
+    by_level = {
+        ("sarnn", "paper"): _table("paper", [5.0, 12.0]),
+        ("tairnn", "paper"): _table("paper", [4.0, 6.0]),
+    }
+    hidden = {
+        ("sarnn", None): _table("paper", [15.0, 22.0]),
+        ("tairnn", None): _table("paper", [8.0, 10.0]),
+        ("tairnn", "constant"): _table("paper", [9.0, 13.0]),
+    }
+    text = "\n".join(hidden_tool_section(by_level, hidden, 0))
+    assert "## With the tool hidden from step 0" in text and "`--env.hide_tool_from_step=0`" in text
+    assert (
+        "| SARNN | in view | 8.50 ± 4.95 |" in text
+        and "| SARNN | hidden from step 0 | 18.50 ± 4.95 |" in text
+    )
+    assert "| TAIRNN, constant query | hidden from step 0 | 11.00 ± 2.83 |" in text
+    assert "- SARNN, hidden minus in view: +10.00 ± 0.00 mm (closer in 0 of 2)." in text
+    assert "- TAIRNN minus SARNN, both hidden: -9.50 ± 2.50 mm (closer in 2 of 2)." in text
+    assert (
+        "- TAIRNN hidden, the constant query minus the paper's: +2.00 ± 1.00 mm (closer in 0 of 2)." in text
+    )
+    assert hidden_tool_section(by_level, hidden, None) == [] and hidden_tool_section(by_level, {}, 0) == []
+    assert hidden_tool_dir_name("tairnn", 5, "constant") == "tairnn-constant-query-tool-hidden-5"
 
 
 def test_the_constant_query_section_pairs_each_level_with_tairnns_own_evaluation():

@@ -81,9 +81,16 @@ def test_an_ablation_is_asked_for_by_flag_and_kept_apart_from_the_checkpoints_ow
     assert EvalJob(own.checkpoint, own.eval_dir, "paper", 10, query_position="constant").command() is not None
 
 
-def test_an_evaluation_with_the_tool_hidden_is_not_taken_for_the_checkpoints_own(tmp_path):
-    job = EvalJob(tmp_path / "ckpt", tmp_path / "sarnn", "paper", 10)
-    fake_evaluation(job)
-    info = job.eval_dir / "run_info.json"
+def test_an_evaluation_with_the_tool_hidden_is_kept_apart_from_the_checkpoints_own(tmp_path):
+    hidden = EvalJob(tmp_path / "ckpt", tmp_path / "sarnn-tool-hidden-0", "paper", 10, hide_tool_from_step=0)
+    fake_evaluation(hidden)
+    info = hidden.eval_dir / "run_info.json"
     info.write_text(json.dumps({**json.loads(info.read_text()), "hide_tool_from_step": 0}))
-    assert not job.finished()
+    assert hidden.finished()
+    assert not EvalJob(hidden.checkpoint, hidden.eval_dir, "paper", 10).finished()
+    assert not EvalJob(hidden.checkpoint, hidden.eval_dir, "paper", 10, hide_tool_from_step=20).finished()
+    command = EvalJob(hidden.checkpoint, tmp_path / "y", "paper", 1, hide_tool_from_step=0).command()
+    assert draccus.parse(ForcepsEvalConfig, args=command[1:]).env.hide_tool_from_step == 0
+    assert "--env.hide_tool_from_step" not in " ".join(
+        EvalJob(hidden.checkpoint, tmp_path / "x", "paper", 1).command()
+    )
