@@ -436,8 +436,8 @@ def hidden_tool_section(
         "The same checkpoints on the same trials under `paper`, with the frames leaving the tool and its "
         f"shadow out from control step {step} on (`--env.hide_tool_from_step={step}`), as when it leaves the "
         "endoscope's view; the state still reports its pose. The paper gives the tool leaving the view as why "
-        "both models failed on its right-hand areas. Here nothing in the image says where the tool is, so an "
-        "attention point can only follow it through TAIRNN's queries, which read its position; with the "
+        "both models failed on its right-hand areas. Once it is hidden nothing in the image says where the tool "
+        "is, so an attention point can only follow it through TAIRNN's queries, which read its position; with the "
         "constant query nothing of the attention can.",
         "",
         "| Model | Tool | Min. distance [mm] | Steps to min. | Success | Success I-V "
