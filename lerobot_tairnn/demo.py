@@ -44,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_tairnn import trial_stats
+from lerobot_tairnn.env_config import check_hide_tool_from_step
 from lerobot_tairnn.evaluation_jobs import EvalJob
 from lerobot_tairnn.record import simulation_mismatch
 from lerobot_tairnn.training_jobs import (
@@ -688,7 +689,9 @@ def run_demo(
         )
         for level in levels
     ]
+    evaluated = ", ".join(levels)
     if hide_tool_from_step is not None:
+        evaluated += f", paper with the tool hidden from step {hide_tool_from_step}"
         eval_jobs += [
             EvalJob(
                 checkpoint_path(output_dir / "train" / model),
@@ -704,9 +707,8 @@ def run_demo(
             )
             for model, query_position in HIDDEN_TOOL_RUNS
         ]
-        levels = (*levels, f"paper with the tool hidden from step {hide_tool_from_step}")
     timer.run(
-        f"train {' + '.join(MODELS)}, eval ({', '.join(levels)})",
+        f"train {' + '.join(MODELS)}, eval ({evaluated})",
         lambda: train_and_evaluate(jobs, eval_jobs, force),
     )
     timer.run("figures", lambda: draw_figures(output_dir, force))
@@ -789,9 +791,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     add_run_arguments(parser)
     args = parser.parse_args(argv)
-    if args.hide_tool_from_step is not None and args.hide_tool_from_step < 0:
-        parser.error(f"--hide_tool_from_step must be a control step >= 0, got {args.hide_tool_from_step}")
     try:
+        check_hide_tool_from_step(args.hide_tool_from_step, "--hide_tool_from_step")
         train_flags = model_train_flags(args)
     except ValueError as err:
         parser.error(str(err))

@@ -12,6 +12,13 @@ EPISODE_STEPS_BY_TASK = {"ForcepsApproach-v0": 100, "ForcepsPickPlace-v0": 250}
 STATE_DIM = 7  # tool-tip position (m, robot base frame) + unit quaternion (w, x, y, z)
 
 
+def check_hide_tool_from_step(value: int | None, flag: str = "--env.hide_tool_from_step") -> None:
+    """Refuse a negative `hide_tool_from_step` when the command is parsed, naming its flag, rather than when
+    the env is built (after a policy has loaded, or a whole training has run)."""
+    if value is not None and value < 0:
+        raise ValueError(f"{flag} must be a control step >= 0 (or unset: never hide the tool), got {value}")
+
+
 @EnvConfig.register_subclass("forceps")
 @dataclass
 class ForcepsEnvConfig(EnvConfig):
@@ -56,11 +63,7 @@ class ForcepsEnvConfig(EnvConfig):
             raise ValueError(
                 f"--env.action_dim must be 7 (pose) or 8 (pose + gripper), got {self.action_dim}."
             )
-        if self.hide_tool_from_step is not None and self.hide_tool_from_step < 0:
-            raise ValueError(
-                f"--env.hide_tool_from_step must be a control step >= 0 (or unset: never hide the tool), got "
-                f"{self.hide_tool_from_step}."
-            )
+        check_hide_tool_from_step(self.hide_tool_from_step)
         self.features = {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(self.action_dim,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,)),

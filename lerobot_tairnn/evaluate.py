@@ -45,6 +45,7 @@ import torch  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from lerobot_tairnn import trial_stats  # noqa: E402
+from lerobot_tairnn.env_config import check_hide_tool_from_step  # noqa: E402
 from lerobot_tairnn.trial_stats import AREAS  # noqa: E402
 
 GYM_ID = "gym_forceps/ForcepsApproach-v0"
@@ -641,11 +642,7 @@ def evaluate_checkpoint(cfg: ForcepsEvalConfig, progress: bool = True) -> dict[s
         raise ValueError("--output_dir is required")
     if cfg.env.distractors not in DISTRACTOR_LEVELS:
         raise ValueError(f"--env.distractors must be one of {DISTRACTOR_LEVELS}, got {cfg.env.distractors!r}")
-    hide = cfg.env.hide_tool_from_step
-    if hide is not None and hide < 0:
-        raise ValueError(
-            f"--env.hide_tool_from_step must be a control step >= 0 (or unset: never), got {hide}"
-        )
+    check_hide_tool_from_step(cfg.env.hide_tool_from_step)
     checkpoint = resolve_checkpoint(cfg.policy.path)
     overrides = {} if cfg.policy.query_position is None else {"query_position": cfg.policy.query_position}
     policy, preprocessor, postprocessor, policy_cfg = load_policy(checkpoint, cfg.policy.device, overrides)

@@ -45,6 +45,7 @@ from gym_forceps.tasks import TASK_DESCRIPTIONS
 from tqdm import tqdm
 
 from lerobot_tairnn.camera_info import read_camera_info, write_camera_info
+from lerobot_tairnn.env_config import check_hide_tool_from_step
 
 logger = logging.getLogger(__name__)
 
@@ -187,11 +188,7 @@ class RecordConfig:
             raise ValueError(
                 f"--env.initial_areas must be one of {INITIAL_AREA_MODES}, got {self.env.initial_areas!r}"
             )
-        if self.env.hide_tool_from_step is not None and self.env.hide_tool_from_step < 0:
-            raise ValueError(
-                f"--env.hide_tool_from_step must be a control step >= 0 (or unset: never hide the tool), got "
-                f"{self.env.hide_tool_from_step}"
-            )
+        check_hide_tool_from_step(self.env.hide_tool_from_step)
         if self.dataset.num_episodes < 1:
             raise ValueError(f"--dataset.num_episodes must be >= 1, got {self.dataset.num_episodes}")
         if self.env.fps <= 0:
