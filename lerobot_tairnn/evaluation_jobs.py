@@ -23,6 +23,23 @@ from lerobot_tairnn.trial_stats import AREAS
 log = logging.getLogger("lerobot_tairnn.evaluation_jobs")
 
 
+def same_checkpoint(recorded: str | None, checkpoint: Path | str) -> bool:
+    """Whether `recorded`, the checkpoint run_info.json names, is `checkpoint`. A local folder compares by its
+    resolved path, since the evaluator records `--policy.path` as it was spelled: a rerun with an absolute
+    `--output_dir` where the first run had a relative one would otherwise delete and redo every evaluation.
+    A Hub id compares by its text."""
+    if recorded is None:
+        return False
+    if recorded == str(checkpoint):
+        return True
+    recorded_path, checkpoint_path = Path(recorded), Path(checkpoint)
+    return (
+        recorded_path.exists()
+        and checkpoint_path.exists()
+        and recorded_path.resolve() == checkpoint_path.resolve()
+    )
+
+
 def evaluation_complete(
     eval_dir: Path,
     checkpoint: Path,
@@ -52,7 +69,7 @@ def evaluation_complete(
     # What the evaluator runs: loading the config switches AMP off where it would be emulated.
     use_amp = bool(saved.get("use_amp")) and amp_runs_natively(saved.get("device"))
     same = (
-        run.get("checkpoint") == str(checkpoint)
+        same_checkpoint(run.get("checkpoint"), checkpoint)
         and run.get("distractors") == distractors
         and run.get("trials_per_area") == trials_per_area
         and run.get("seed") == seed

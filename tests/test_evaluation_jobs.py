@@ -57,6 +57,20 @@ def test_a_matching_evaluation_is_reused_and_one_with_other_settings_is_redone(t
     assert list(job.eval_dir.iterdir()) == []  # the old result is gone, not mixed with the new one
 
 
+def test_an_evaluation_is_reused_when_its_checkpoint_is_spelled_another_way(tmp_path, monkeypatch):
+    # make demo run once with --output_dir=outputs/demo and once with the same folder's absolute path
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "outputs" / "ckpt").mkdir(parents=True)
+    relative = EvalJob(Path("outputs/ckpt"), tmp_path / "outputs" / "sarnn", "paper", 10)
+    fake_evaluation(relative)
+    assert EvalJob(tmp_path / "outputs" / "ckpt", relative.eval_dir, "paper", 10).command() is None
+    assert EvalJob(
+        tmp_path / "outputs" / ".." / "outputs" / "ckpt", relative.eval_dir, "paper", 10
+    ).finished()
+    (tmp_path / "other").mkdir()
+    assert not EvalJob(tmp_path / "other", relative.eval_dir, "paper", 10).finished()
+
+
 def test_a_failed_evaluation_raises_naming_its_log_and_the_other_run_finishes(tmp_path):
     jobs = [EvalJob(tmp_path / f"no_checkpoint_{n}", tmp_path / "evals" / n, "paper", 1) for n in ("a", "b")]
     with pytest.raises(RuntimeError, match=r"evaluation failed for a \(see .*a/eval\.log\), b"):
