@@ -7,6 +7,8 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
 
+from lerobot_tairnn.cli import ConfigError
+
 # Time limits of the registered gym ids; kept here so `max_episode_steps` follows `--env.task`.
 EPISODE_STEPS_BY_TASK = {"ForcepsApproach-v0": 100, "ForcepsPickPlace-v0": 250}
 STATE_DIM = 7  # tool-tip position (m, robot base frame) + unit quaternion (w, x, y, z)
@@ -16,7 +18,7 @@ def check_hide_tool_from_step(value: int | None, flag: str = "--env.hide_tool_fr
     """Refuse a negative `hide_tool_from_step` when the command is parsed, naming its flag, rather than when
     the env is built (after a policy has loaded, or a whole training has run)."""
     if value is not None and value < 0:
-        raise ValueError(f"{flag} must be a control step >= 0 (or unset: never hide the tool), got {value}")
+        raise ConfigError(f"{flag} must be a control step >= 0 (or unset: never hide the tool), got {value}")
 
 
 @EnvConfig.register_subclass("forceps")

@@ -39,12 +39,12 @@ from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import draccus  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from lerobot_tairnn import trial_stats  # noqa: E402
+from lerobot_tairnn.cli import ConfigError, parse_config  # noqa: E402
 from lerobot_tairnn.env_config import check_hide_tool_from_step  # noqa: E402
 from lerobot_tairnn.trial_stats import AREAS  # noqa: E402
 
@@ -639,9 +639,13 @@ def write_outputs(table: dict[str, Any], output_dir: str | Path) -> None:
 def evaluate_checkpoint(cfg: ForcepsEvalConfig, progress: bool = True) -> dict[str, Any]:
     """Load `cfg.policy.path`, check it fits the env and evaluate it (library entry of the CLI)."""
     if cfg.output_dir is None:
-        raise ValueError("--output_dir is required")
+        raise ConfigError(
+            "--output_dir is required: the folder for table1.json, e.g. --output_dir=outputs/eval"
+        )
     if cfg.env.distractors not in DISTRACTOR_LEVELS:
-        raise ValueError(f"--env.distractors must be one of {DISTRACTOR_LEVELS}, got {cfg.env.distractors!r}")
+        raise ConfigError(
+            f"--env.distractors must be one of {DISTRACTOR_LEVELS}, got {cfg.env.distractors!r}"
+        )
     check_hide_tool_from_step(cfg.env.hide_tool_from_step)
     checkpoint = resolve_checkpoint(cfg.policy.path)
     overrides = {} if cfg.policy.query_position is None else {"query_position": cfg.policy.query_position}
@@ -675,11 +679,11 @@ def evaluate_checkpoint(cfg: ForcepsEvalConfig, progress: bool = True) -> dict[s
 
 def main(argv: Sequence[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s", force=True)
-    cfg = draccus.parse(ForcepsEvalConfig, args=argv)
+    cfg = parse_config(ForcepsEvalConfig, argv, "lerobot-tairnn-eval")
     logging.info("eval config: %s", json.dumps(asdict(cfg), default=str))
     try:
         table = evaluate_checkpoint(cfg)
-    except CheckpointError as e:
+    except (CheckpointError, ConfigError) as e:
         raise SystemExit(f"lerobot-tairnn-eval: {e}") from None
     print(trial_stats.table1_markdown(table))
     print(f"wrote {Path(cfg.output_dir) / 'table1.json'}")

@@ -38,13 +38,13 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import draccus
 import numpy as np
 from gym_forceps.expert import APPROACH_STEPS, ScriptedExpert, validate_approach_steps
 from gym_forceps.tasks import TASK_DESCRIPTIONS
 from tqdm import tqdm
 
 from lerobot_tairnn.camera_info import read_camera_info, write_camera_info
+from lerobot_tairnn.cli import parse_config
 from lerobot_tairnn.env_config import check_hide_tool_from_step
 
 logger = logging.getLogger(__name__)
@@ -798,7 +798,7 @@ def main(argv: list[str] | None = None) -> None:
     import lerobot_tairnn  # noqa: F401  (sets MUJOCO_GL before MuJoCo loads)
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
-    cfg = draccus.parse(config_class=RecordConfig, args=argv)
+    cfg = parse_config(RecordConfig, argv, "lerobot-tairnn-record")
     logger.info(f"Recording with {asdict(cfg)}")
     started = time.perf_counter()
     try:

@@ -2,6 +2,7 @@
 batched trial loop on the real env with a scripted stand-in policy (1 trial per area, few steps)."""
 
 import json
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -360,6 +361,18 @@ def test_missing_checkpoint_is_a_clear_error(tmp_path):
     assert evaluate.resolve_checkpoint("someone/tairnn-forceps") == "someone/tairnn-forceps"
     with pytest.raises(SystemExit, match="does not exist"):
         evaluate.main([f"--policy.path={tmp_path / 'missing'}", f"--output_dir={tmp_path / 'out'}"])
+    # Bad settings are one line naming the flag, before any checkpoint is looked for.
+    for flags, message in (
+        ([], "--output_dir is required"),
+        (["--output_dir=o", "--env.distractors=heavy"], "--env.distractors must be one of"),
+        (
+            ["--output_dir=o", "--env.hide_tool_from_step=-1"],
+            "--env.hide_tool_from_step must be a control step",
+        ),
+        (["--output_dir=o", "--eval.trials_per_area=many"], "`eval.trials_per_area`: Couldn't parse 'many'"),
+    ):
+        with pytest.raises(SystemExit, match=f"^lerobot-tairnn-eval: {re.escape(message)}"):
+            evaluate.main([f"--policy.path={tmp_path / 'missing'}", *flags])
 
 
 def test_feature_mismatch_names_the_feature():

@@ -321,34 +321,38 @@ def test_demonstrations_with_the_tool_hidden_keep_the_experts_states_and_actions
         for i in range(12)
     ]
     assert max(changed[:5]) == 0 and min(changed[5:]) > 200, changed
-    with pytest.raises(Exception) as err:  # draccus wraps the config's ValueError in a ParsingError
+    with pytest.raises(SystemExit) as err:
         main(cli_args(tmp_path / "bad", 1, "--env.hide_tool_from_step=-1"))
-    assert "--env.hide_tool_from_step must be a control step >= 0" in str(err.value.__cause__)
+    assert str(err.value).startswith(
+        "lerobot-tairnn-record: --env.hide_tool_from_step must be a control step >= 0"
+    )
+    with pytest.raises(SystemExit, match=r"^lerobot-tairnn-record: `seed`: Couldn't parse 'x' into an int$"):
+        main(cli_args(tmp_path / "bad", 1, "--seed=x"))
     assert not (tmp_path / "bad").exists()
 
 
 def test_bad_initial_areas_is_refused(tmp_path):
-    with pytest.raises(Exception) as err:  # draccus wraps the config's ValueError in a ParsingError
+    with pytest.raises(SystemExit) as err:
         main(cli_args(tmp_path / "ds", 1, "--env.initial_areas=corners"))
-    assert "--env.initial_areas must be one of" in str(err.value.__cause__)
+    assert "--env.initial_areas must be one of" in str(err.value)
     assert not (tmp_path / "ds").exists()
 
 
 def test_bad_approach_variation_is_refused(tmp_path):
-    with pytest.raises(Exception) as err:  # draccus wraps the config's ValueError in a ParsingError
+    with pytest.raises(SystemExit) as err:
         main(cli_args(tmp_path / "ds", 1, "--expert.approach_variation=2"))
-    assert "--expert.approach_variation must be in [0, 1]" in str(err.value.__cause__)
+    assert "--expert.approach_variation must be in [0, 1]" in str(err.value)
     assert not (tmp_path / "ds").exists()
 
 
 def test_bad_approach_steps_are_refused(tmp_path):
-    with pytest.raises(Exception) as err:  # draccus wraps the config's ValueError in a ParsingError
+    with pytest.raises(SystemExit) as err:
         main(cli_args(tmp_path / "ds", 1, "--expert.approach_steps=[60, 20]"))
-    assert "--expert.approach_steps must be two whole numbers" in str(err.value.__cause__)
-    assert "--expert.approach_steps='[20, 60]'" in str(err.value.__cause__)
-    with pytest.raises(Exception) as err:
+    assert "--expert.approach_steps must be two whole numbers" in str(err.value)
+    assert "--expert.approach_steps='[20, 60]'" in str(err.value)
+    with pytest.raises(SystemExit) as err:
         main(cli_args(tmp_path / "ds", 1, "--expert.approach_steps=[20, 200]"))
-    assert "past the task's 250 steps; keep high at 130 or below" in str(err.value.__cause__)
+    assert "past the task's 250 steps; keep high at 130 or below" in str(err.value)
     assert not (tmp_path / "ds").exists()
 
 
