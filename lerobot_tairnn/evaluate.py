@@ -26,11 +26,13 @@ the state right after `reset()`. Steps to minimum distance count from that initi
 closer than the start).
 """
 
+import contextlib
 import json
 import logging
 import os
 import platform
 import re
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -241,11 +243,34 @@ def check_features(cfg: Any, env_features: dict[str, tuple]) -> None:
             )
 
 
+@contextlib.contextmanager
+def temporary_folder_of_its_own():
+    """Point Python's temporary folder at a fresh one for the block and delete it afterwards.
+
+    LeRobot 0.6.1 copies every saved config it parses to a `tmp*.json` there and never deletes it, so each
+    evaluator run, analysis script and `from_pretrained` left files behind in /tmp.
+    """
+    previous = tempfile.tempdir
+    with tempfile.TemporaryDirectory(prefix="lerobot-tairnn-") as folder:
+        tempfile.tempdir = folder
+        try:
+            yield
+        finally:
+            tempfile.tempdir = previous
+
+
 def load_policy(
     path: str, device: str = "cpu", overrides: dict[str, Any] | None = None
 ) -> tuple[Any, Callable, Callable, Any]:
     """Load (policy, preprocessor, postprocessor, config) from a checkpoint folder or Hub id, with the config
     fields in `overrides` set before the policy is built."""
+    with temporary_folder_of_its_own():
+        return _load_policy(path, device, overrides)
+
+
+def _load_policy(
+    path: str, device: str, overrides: dict[str, Any] | None
+) -> tuple[Any, Callable, Callable, Any]:
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 

@@ -5,6 +5,7 @@ import json
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -223,7 +224,9 @@ def test_a_constant_query_position_makes_tairnns_attention_blind_to_the_tool(tra
         with torch.no_grad():
             return policy.model.attend(batch["observation.image"], batch["observation.state"])[1]
 
+    before = set(Path(tempfile.gettempdir()).iterdir())
     policy, pre, _, _ = load_policy(str(checkpoint))
+    assert set(Path(tempfile.gettempdir()).iterdir()) == before  # no tmp*.json of LeRobot's left behind
     seen = maps(policy, pre)
     assert not torch.equal(seen[0], seen[1])  # the paper's queries: two tool positions, two sets of maps
     policy, pre, _, cfg = load_policy(str(checkpoint), overrides={"query_position": "constant"})
