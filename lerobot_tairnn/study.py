@@ -2,6 +2,7 @@
 
     python -m lerobot_tairnn.study [--output_dir outputs/study] [--demos 15 45 135] [--trials_per_area 10]
                                    [--training_seeds 1000 2000 3000] [--constant_query]
+                                   [--hide_tool_from_step N]
 
 For each demonstration count N, records N expert episodes (distractors `paper`, the same seed base, so the
 smaller datasets are prefixes of the larger ones), trains each model once on them with the quick configs
@@ -25,6 +26,11 @@ constant position instead of the tool's (`--policy.query_position=constant`, the
 `<out>/tairnn-<N>demos[-seed<S>]-<distractors>-constant-query/`, paired by trial with the run's own
 evaluation in the report.
 
+With `--hide_tool_from_step N`, every run is evaluated once more under `paper` with the frames leaving the
+tool out from control step N on (and, with `--constant_query`, every TAIRNN run with the constant query too):
+`<out>/<model>-<N>demos[-seed<S>]-paper-tool-hidden-<N>[-constant-query]/`, paired by trial in the report
+with the run's own evaluation and SARNN with TAIRNN.
+
 Finished stages are reused. The run of `make demo` (`--demo_dir`, default outputs/demo) is reused for the
 count it recorded (15 by default): same recorder, seed and configs, so it is the same experiment.
 """
@@ -40,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_tairnn import demo, trial_stats
+from lerobot_tairnn.env_config import check_hide_tool_from_step
 from lerobot_tairnn.evaluation_jobs import EvalJob, evaluation_complete
 from lerobot_tairnn.record import simulation_mismatch
 from lerobot_tairnn.training_jobs import TrainJob, checkpoint_path, configured_seed, configured_steps
@@ -125,13 +132,23 @@ def adopt_demo_evaluation(
     seed: int,
     steps: int,
     policy_overrides: dict[str, Any] | None = None,
+    hide_tool_from_step: int | None = None,
 ) -> bool:
     """Copy the demo's evaluation of `checkpoint` into `eval_dir` (without its saved frames) when it was made
     with the study's settings, so the study does not run it again. Returns whether it did."""
-    settings = (checkpoint, distractors, trials_per_area, seed, steps)
-    if evaluation_complete(eval_dir, *settings, save_frames=False, policy_overrides=policy_overrides):
+    settings = (
+        checkpoint,
+        distractors,
+        trials_per_area,
+        seed,
+        steps,
+        False,
+        policy_overrides,
+        hide_tool_from_step,
+    )
+    if evaluation_complete(eval_dir, *settings):
         return False
-    if not evaluation_complete(demo_eval, *settings, save_frames=False, policy_overrides=policy_overrides):
+    if not evaluation_complete(demo_eval, *settings):
         return False
     if Path(eval_dir).exists():
         shutil.rmtree(eval_dir)
@@ -322,16 +339,85 @@ def constant_query_sections(rows: list[dict], ablation_rows: list[dict], levels:
     return [*lines, ""]
 
 
+def hidden_tool_sections(
+    rows: list[dict], ablation_rows: list[dict], hidden_rows: list[dict], step: int | None
+) -> list[str]:
+    """The report's evaluations with the tool hidden from `step` (`hidden_rows`: the keys of `rows` and
+    query_position), each paired by trial with its run's own under `paper` (for the constant query: with
+    the run's constant-query evaluation in view when there is one), and TAIRNN with SARNN."""
+    if step is None or not hidden_rows:
+        return []
+
+    def key(r: dict) -> tuple:
+        return (r["model"], r["demos"], r.get("seed"))
+
+    in_view = {key(r): r["table"] for r in rows if r["distractors"] == "paper"}
+    in_view |= {(*key(r), "constant"): r["table"] for r in ablation_rows if r["distractors"] == "paper"}
+    hidden = {
+        key(r) if r.get("query_position") is None else (*key(r), "constant"): r["table"] for r in hidden_rows
+    }
+    labels = {"sarnn": "SARNN", "tairnn": "TAIRNN"}
+    lines = [
+        f"## With the tool hidden from step {step}",
+        "",
+        "Every run evaluated again under `paper` on the same trials with the frames leaving the tool and its "
+        f"shadow out from control step {step} on (`--env.hide_tool_from_step={step}`), as when it leaves the "
+        "endoscope's view; the state still reports its pose. Nothing in the image then says where the tool is, "
+        "so an attention point can only follow it through TAIRNN's queries, which read its position (with the "
+        "constant query, nothing can). Differences in min distance are paired by trial (mean ± SE; in how many "
+        "trials the second came closer).",
+        "",
+        *table_head(
+            "Model",
+            "Demos",
+            "Training seed",
+            "Success in view → hidden",
+            "Min distance hidden [mm]",
+            "Hidden minus in view",
+        ),
+    ]
+    for name in sorted(hidden, key=lambda k: (k[1], k[2] or 0, k[0], len(k))):
+        table, own = hidden[name], in_view.get(name)
+        label = labels[name[0]] + (", constant query" if len(name) > 3 else "")
+        success = trial_stats.format_rate(own["overall"]["success_rate"]) if own else "—"
+        paired = trial_stats.paired_by_trial(own, table) if own else None
+        lines.append(
+            f"| {label} | {name[1]} | {name[2]} | {success} → {trial_stats.format_rate(table['overall']['success_rate'])} "
+            f"| {trial_stats.format_mean_sd(table['overall']['min_distance_mm'], 2)} "
+            f"| {trial_stats.format_paired(paired)} |"
+        )
+    lines += [
+        "",
+        *table_head(
+            "Demos",
+            "Training seed",
+            "TAIRNN minus SARNN, both hidden",
+            "The constant query minus the paper's, hidden",
+        ),
+    ]
+    for n, seed in sorted({(k[1], k[2]) for k in hidden}, key=lambda k: (k[0], k[1] or 0)):
+        sarnn, tairnn = hidden.get(("sarnn", n, seed)), hidden.get(("tairnn", n, seed))
+        constant = hidden.get(("tairnn", n, seed, "constant"))
+        versus = trial_stats.paired_by_trial(sarnn, tairnn) if sarnn and tairnn else None
+        query = trial_stats.paired_by_trial(tairnn, constant) if tairnn and constant else None
+        lines.append(
+            f"| {n} | {seed} | {trial_stats.format_paired(versus)} | {trial_stats.format_paired(query)} |"
+        )
+    return [*lines, ""]
+
+
 def write_study_report(
     output_dir: Path,
     rows: list[dict],
     timer: demo.StageTimer,
     settings: dict,
     ablation_rows: Sequence[dict] = (),
+    hidden_rows: Sequence[dict] = (),
 ) -> Path:
     """`<out>/report.md` from the evaluations in `rows` (dicts with model, demos, distractors, seed, table;
-    several rows per model, count and level when the study trained several seeds) and TAIRNN's evaluations
-    with a constant query in `ablation_rows` (the same keys)."""
+    several rows per model, count and level when the study trained several seeds), TAIRNN's evaluations
+    with a constant query in `ablation_rows` (the same keys) and the evaluations with the tool hidden from
+    `settings["hide_tool_from_step"]` in `hidden_rows` (the same keys and query_position)."""
     from lerobot_tairnn.figures import plot_data_efficiency
 
     output_dir = Path(output_dir)
@@ -416,6 +502,9 @@ def write_study_report(
         "TAIRNN meets the target with: " + (", ".join(met) if met else "none of the runs") + ".",
         "",
         *constant_query_sections(rows, list(ablation_rows), levels),
+        *hidden_tool_sections(
+            rows, list(ablation_rows), list(hidden_rows), settings.get("hide_tool_from_step")
+        ),
         "## Stages",
         "",
         demo.stage_table(timer.stages, timer.ran),
@@ -435,6 +524,19 @@ def run_name(model: str, demos: int, distractors: str, seed: int | None = None) 
     return f"{model}-{demos}demos{seed_tag(seed)}-{distractors}"
 
 
+def evaluation_name(
+    model: str,
+    demos: int,
+    distractors: str,
+    seed: int | None = None,
+    query_position: str | None = None,
+    hide_tool_from_step: int | None = None,
+) -> str:
+    """A run's evaluation folder: `run_name`, then `-tool-hidden-<N>` and `-constant-query` when they apply."""
+    hidden = "" if hide_tool_from_step is None else f"-tool-hidden-{hide_tool_from_step}"
+    return run_name(model, demos, distractors, seed) + hidden + ("-constant-query" if query_position else "")
+
+
 def run_study(
     output_dir: Path,
     demos: Sequence[int] = (15, 45, 135),
@@ -450,13 +552,16 @@ def run_study(
     training_seeds: Sequence[int] | None = None,
     train_flags: dict[str, Sequence[str]] | None = None,
     constant_query: bool = False,
+    hide_tool_from_step: int | None = None,
 ) -> Path:
     """The whole `make study` pipeline; returns the report path. `steps` is per evaluation trial; the
     training steps follow `training_steps` with `steps_growth` (0: the presets' steps for every count).
     `training_seeds` trains every model and count once per seed (default: the configs' own seed);
     `train_flags[model]` are lerobot-train flags added to that model's config (checked by
     `training_jobs.check_train_flags`); `constant_query` evaluates every TAIRNN run once more at every level
-    with `--policy.query_position=constant`."""
+    with `--policy.query_position=constant`; `hide_tool_from_step` evaluates every run (and with
+    `constant_query` every TAIRNN run's constant query) once more under `paper` with the tool hidden from
+    that step."""
     train_flags = {m: tuple((train_flags or {}).get(m, ())) for m in demo.MODELS}
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
@@ -469,7 +574,7 @@ def run_study(
         for s in dict.fromkeys(training_seeds or [None])
         for m in demo.MODELS
     ]
-    rows, ablation_rows = [], []
+    rows, ablation_rows, hidden_rows = [], [], []
     train_steps = {}
     for n in demos:
         train_steps[n] = {
@@ -508,43 +613,52 @@ def run_study(
             for m, s in runs
             if not (reuse_demo and s is None)
         ]
-        # (row, job) in the report's order; then, when asked, TAIRNN's runs again with a constant query
-        evaluations, ablations = [], []
-        for query in (None, "constant") if constant_query else (None,):
-            for lv in levels:
-                for m, s in runs:
-                    if query is not None and m != "tairnn":
-                        continue
-                    job = EvalJob(
-                        checkpoint_path(train_dirs[m, s]),
-                        output_dir / (run_name(m, n, lv, s) + ("-constant-query" if query else "")),
+        # (row, job) in the report's order; then, when asked, TAIRNN's runs again with a constant query, and
+        # every run with the tool hidden
+        evaluations, ablations, hidden = [], [], []
+        queries = (None, "constant") if constant_query else (None,)
+        settings_wanted = [(q, lv, None) for q in queries for lv in levels]
+        if hide_tool_from_step is not None:
+            settings_wanted += [(q, "paper", hide_tool_from_step) for q in queries]
+        for query, lv, hide in settings_wanted:
+            for m, s in runs:
+                if query is not None and m != "tairnn":
+                    continue
+                job = EvalJob(
+                    checkpoint_path(train_dirs[m, s]),
+                    output_dir / evaluation_name(m, n, lv, s, query, hide),
+                    lv,
+                    trials_per_area,
+                    seed,
+                    steps,
+                    batch_size=batch_size,
+                    query_position=query,
+                    hide_tool_from_step=hide,
+                )
+                if reuse_demo and s is None:
+                    if hide is not None:
+                        demo_eval = demo.hidden_tool_dir_name(m, hide, query)
+                    elif query:
+                        demo_eval = demo.constant_query_dir_name(lv)
+                    else:
+                        demo_eval = demo.eval_dir_name(m, lv)
+                    adopt_demo_evaluation(
+                        Path(demo_dir) / demo_eval,
+                        job.eval_dir,
+                        job.checkpoint,
                         lv,
                         trials_per_area,
                         seed,
                         steps,
-                        batch_size=batch_size,
-                        query_position=query,
+                        job.policy_overrides,
+                        hide,
                     )
-                    if reuse_demo and s is None:
-                        adopt_demo_evaluation(
-                            Path(demo_dir)
-                            / (demo.constant_query_dir_name(lv) if query else demo.eval_dir_name(m, lv)),
-                            job.eval_dir,
-                            job.checkpoint,
-                            lv,
-                            trials_per_area,
-                            seed,
-                            steps,
-                            job.policy_overrides,
-                        )
-                    row = {
-                        "model": m,
-                        "demos": n,
-                        "distractors": lv,
-                        "seed": config_seeds[m] if s is None else s,
-                    }
+                row = {"model": m, "demos": n, "distractors": lv, "seed": config_seeds[m] if s is None else s}
+                if hide is not None:
+                    hidden.append(({**row, "query_position": query}, job))
+                else:
                     (ablations if query else evaluations).append((row, job))
-        eval_jobs = [job for _, job in evaluations + ablations]
+        eval_jobs = [job for _, job in evaluations + ablations + hidden]
         # Each run's evaluations start as soon as it has trained, beside the runs still training.
         timer.run(
             f"train + eval {n}" if jobs else f"eval {n}",
@@ -554,14 +668,16 @@ def run_study(
         ablation_rows += [
             {**row, "table": demo.load_json(job.eval_dir / "table1.json")} for row, job in ablations
         ]
+        hidden_rows += [{**row, "table": demo.load_json(job.eval_dir / "table1.json")} for row, job in hidden]
     settings = {
         "trials_per_area": trials_per_area,
         "seed": seed,
         "steps": steps,
         "train_steps": train_steps,
         "train_flags": train_flags,
+        "hide_tool_from_step": hide_tool_from_step,
     }
-    report = write_study_report(output_dir, rows, timer, settings, ablation_rows)
+    report = write_study_report(output_dir, rows, timer, settings, ablation_rows, hidden_rows)
     log.info("report: %s", report)
     return report
 
@@ -598,9 +714,18 @@ def main(argv: Sequence[str] | None = None) -> None:
         help="also evaluate every TAIRNN run at every level with its queries reading a constant position "
         "(--policy.query_position=constant), and report the difference paired by trial",
     )
+    parser.add_argument(
+        "--hide_tool_from_step",
+        type=int,
+        default=None,
+        metavar="N",
+        help="also evaluate every run under paper with the frames leaving the tool out from control step N on "
+        "(0: throughout), paired by trial in the report with its own evaluation and SARNN with TAIRNN",
+    )
     demo.add_run_arguments(parser)
     args = parser.parse_args(argv)
     try:
+        check_hide_tool_from_step(args.hide_tool_from_step, "--hide_tool_from_step")
         train_flags = demo.model_train_flags(args)
     except ValueError as err:
         parser.error(str(err))
@@ -620,6 +745,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         args.training_seeds,
         train_flags,
         args.constant_query,
+        hide_tool_from_step=args.hide_tool_from_step,
     )
     print(f"wrote {report}")
 

@@ -369,6 +369,7 @@ def fake_study(tmp_path, monkeypatch, reuse_demo: bool, **kwargs) -> tuple[list,
 
     def evaluate(js, force):
         evals.extend((j.checkpoint, j.eval_dir, j.query_position) for j in js)
+        captured.setdefault("eval_jobs", []).extend(js)
         return "ran"
 
     monkeypatch.setattr(
@@ -376,11 +377,18 @@ def fake_study(tmp_path, monkeypatch, reuse_demo: bool, **kwargs) -> tuple[list,
     )
     monkeypatch.setattr(demo, "load_json", lambda path: {})
     monkeypatch.setattr(study, "demo_run_reusable", lambda *args: reuse_demo)
-    monkeypatch.setattr(study, "adopt_demo_evaluation", lambda *args: False)
+    monkeypatch.setattr(
+        study,
+        "adopt_demo_evaluation",
+        lambda *args: captured.setdefault("adopted", []).append(args) and False,
+    )
     monkeypatch.setattr(
         study,
         "write_study_report",
-        lambda out, rows, t, s, ablation_rows: captured.update(rows=rows, ablation_rows=ablation_rows) or out,
+        lambda out, rows, t, s, ablation_rows, hidden_rows: (
+            captured.update(rows=rows, ablation_rows=ablation_rows, hidden_rows=hidden_rows, settings=s)
+            or out
+        ),
     )
     kwargs.setdefault("levels", ("paper",))
     study.run_study(tmp_path / "study", demo_dir=tmp_path / "demo", **kwargs)
@@ -453,6 +461,49 @@ def test_the_study_evaluates_every_tairnn_run_with_a_constant_query_when_asked(t
     assert len(rows) == 8  # the runs' own evaluations are unchanged
 
 
+def test_the_study_evaluates_every_run_with_the_tool_hidden_when_asked(tmp_path, monkeypatch):
+    _, _, _, captured = fake_study(tmp_path, monkeypatch, False, demos=(45,), training_seeds=(1000, 2000))
+    assert captured["hidden_rows"] == [] and {j.hide_tool_from_step for j in captured["eval_jobs"]} == {None}
+    _, _, rows, captured = fake_study(
+        tmp_path,
+        monkeypatch,
+        False,
+        demos=(45,),
+        training_seeds=(1000, 2000),
+        levels=("none", "paper"),
+        constant_query=True,
+        hide_tool_from_step=0,
+    )
+    hidden = [
+        (j.eval_dir.name, j.distractors, j.query_position)
+        for j in captured["eval_jobs"]
+        if j.hide_tool_from_step == 0
+    ]
+    assert hidden == [
+        ("sarnn-45demos-paper-tool-hidden-0", "paper", None),
+        ("tairnn-45demos-paper-tool-hidden-0", "paper", None),
+        ("sarnn-45demos-seed2000-paper-tool-hidden-0", "paper", None),
+        ("tairnn-45demos-seed2000-paper-tool-hidden-0", "paper", None),
+        ("tairnn-45demos-paper-tool-hidden-0-constant-query", "paper", "constant"),
+        ("tairnn-45demos-seed2000-paper-tool-hidden-0-constant-query", "paper", "constant"),
+    ]
+    assert [(r["model"], r["seed"], r["query_position"]) for r in captured["hidden_rows"]] == [
+        ("sarnn", 1000, None),
+        ("tairnn", 1000, None),
+        ("sarnn", 2000, None),
+        ("tairnn", 2000, None),
+        ("tairnn", 1000, "constant"),
+        ("tairnn", 2000, "constant"),
+    ]
+    assert captured["settings"]["hide_tool_from_step"] == 0
+    assert len(rows) == 8 and len(captured["ablation_rows"]) == 4  # the other evaluations are unchanged
+    # Reusing make demo's run, its evaluations with the tool hidden are the ones offered for adoption.
+    _, _, _, captured = fake_study(tmp_path, monkeypatch, True, demos=(15,), hide_tool_from_step=5)
+    offered = {(Path(args[0]).name, Path(args[1]).name, args[-1]) for args in captured["adopted"]}
+    assert ("sarnn-tool-hidden-5", "sarnn-15demos-paper-tool-hidden-5", 5) in offered
+    assert ("sarnn", "sarnn-15demos-paper", None) in offered
+
+
 def test_the_study_report_pairs_each_constant_query_evaluation_with_its_runs_own(tmp_path):
     from lerobot_tairnn import demo, study
     from lerobot_tairnn.evaluate import build_table
@@ -488,6 +539,26 @@ def test_the_study_report_pairs_each_constant_query_evaluation_with_its_runs_own
     assert "| 45 | +0.40 ± 0.60 mm (2) |" in text  # the mean of the two seeds' differences ± SE
     plain = study.write_study_report(tmp_path, rows, demo.StageTimer(tmp_path), settings).read_text()
     assert "constant query" not in plain
+    # The tool hidden: each run against its own evaluation in view, and TAIRNN against SARNN.
+    hidden = [
+        {**row("sarnn", 1000, [12.0] * 5), "query_position": None},
+        {**row("tairnn", 1000, [5.0, 6.0, 7.0, 8.0, 12.0]), "query_position": None},
+        {**row("tairnn", 1000, [5.0, 6.0, 7.0, 8.0, 12.0]), "query_position": "constant"},
+    ]
+    text = study.write_study_report(
+        tmp_path, rows, demo.StageTimer(tmp_path), {**settings, "hide_tool_from_step": 0}, ablation, hidden
+    ).read_text()
+    assert "## With the tool hidden from step 0" in text
+    assert "| SARNN | 45 | 1000 | 100 % → 0 % | 12.00 ± 0.00 | +3.00 ± 0.00 mm (closer in 0 of 5) |" in text
+    assert "| TAIRNN | 45 | 1000 | 100 % → 80 % | 7.60 ± 2.70 | +0.60 ± 0.60 mm (closer in 0 of 5) |" in text
+    # the constant query against its own evaluation in view (6-10 mm), then both comparisons hidden
+    assert (
+        "| TAIRNN, constant query | 45 | 1000 | 80 % → 80 % | 7.60 ± 2.70 | -0.40 ± 0.60 mm (closer in 4 of 5) |"
+        in text
+    )
+    assert "| 45 | 1000 | -4.40 ± 1.21 mm (closer in 4 of 5) | +0.00 ± 0.00 mm (closer in 0 of 5) |" in text
+    assert "| 45 | 2000 |" not in text.split("## With the tool hidden")[1]  # no seed without hidden runs
+    assert "tool hidden" not in plain
 
 
 def test_the_study_command_passes_the_training_seeds(monkeypatch, tmp_path):
@@ -495,7 +566,9 @@ def test_the_study_command_passes_the_training_seeds(monkeypatch, tmp_path):
 
     captured = {}
     monkeypatch.setattr(
-        study, "run_study", lambda *args: captured.update(args=args) or tmp_path / "report.md"
+        study,
+        "run_study",
+        lambda *args, **kwargs: captured.update(args=args, kwargs=kwargs) or tmp_path / "report.md",
     )
     study.main(["--demos", "15", "--training_seeds", "1000", "2000", "--output_dir", str(tmp_path)])
     assert captured["args"][0] == tmp_path and captured["args"][1] == [15]
@@ -508,8 +581,12 @@ def test_the_study_command_passes_the_training_seeds(monkeypatch, tmp_path):
     assert captured["args"][-3] is None  # the configs' own seed
     assert captured["args"][-2] == {"sarnn": (), "tairnn": ("--policy.point_temperature=0.01",)}
     assert captured["args"][-1] is True
-    with pytest.raises(SystemExit):  # a usage error, before anything runs
-        study.main(["--output_dir", str(tmp_path / "new"), "--sarnn_flag=--policy.point_temperature=0.01"])
+    assert captured["kwargs"] == {"hide_tool_from_step": None}
+    study.main(["--output_dir", str(tmp_path), "--hide_tool_from_step=0"])
+    assert captured["kwargs"] == {"hide_tool_from_step": 0}
+    for bad in ("--sarnn_flag=--policy.point_temperature=0.01", "--hide_tool_from_step=-1"):
+        with pytest.raises(SystemExit):  # a usage error, before anything runs
+            study.main(["--output_dir", str(tmp_path / "new"), bad])
     assert not (tmp_path / "new").exists()
 
 
