@@ -436,6 +436,7 @@ def test_the_study_evaluates_every_tairnn_run_with_a_constant_query_when_asked(t
         tmp_path, monkeypatch, False, demos=(45,), training_seeds=(1000, 2000), levels=("paper", "strong")
     )
     assert captured["ablation_rows"] == [] and {q for *_, q in captured["evals"]} == {None}
+    assert captured["hidden_rows"] == [] and {j.hide_tool_from_step for j in captured["eval_jobs"]} == {None}
     _, _, rows, captured = fake_study(
         tmp_path,
         monkeypatch,
@@ -462,17 +463,10 @@ def test_the_study_evaluates_every_tairnn_run_with_a_constant_query_when_asked(t
 
 
 def test_the_study_evaluates_every_run_with_the_tool_hidden_when_asked(tmp_path, monkeypatch):
-    _, _, _, captured = fake_study(tmp_path, monkeypatch, False, demos=(45,), training_seeds=(1000, 2000))
-    assert captured["hidden_rows"] == [] and {j.hide_tool_from_step for j in captured["eval_jobs"]} == {None}
+    # (the constant-query test checks that none are made unless asked)
+    kwargs = {"training_seeds": (1000, 2000), "levels": ("none", "paper"), "constant_query": True}
     _, _, rows, captured = fake_study(
-        tmp_path,
-        monkeypatch,
-        False,
-        demos=(45,),
-        training_seeds=(1000, 2000),
-        levels=("none", "paper"),
-        constant_query=True,
-        hide_tool_from_step=0,
+        tmp_path, monkeypatch, False, demos=(45,), hide_tool_from_step=0, **kwargs
     )
     hidden = [
         (j.eval_dir.name, j.distractors, j.query_position)
