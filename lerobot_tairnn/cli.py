@@ -3,7 +3,7 @@
 from collections.abc import Sequence
 
 import draccus
-from draccus.utils import DecodingError, ParsingError
+from draccus.utils import ParsingError
 
 
 class ConfigError(ValueError):
@@ -19,8 +19,8 @@ def parse_config[Config](config_class: type[Config], argv: Sequence[str] | None,
     """
     try:
         return draccus.parse(config_class=config_class, args=argv)
-    except ParsingError as err:  # DecodingError is one too
+    except ParsingError as err:  # a DecodingError (a subclass) names its field itself: shown as it is
         cause: BaseException = err
-        while not isinstance(cause, DecodingError) and isinstance(cause, ParsingError) and cause.__cause__:
+        while type(cause) is ParsingError and cause.__cause__ is not None:
             cause = cause.__cause__
         raise SystemExit(f"{prog}: {' '.join(str(cause).split())}") from None

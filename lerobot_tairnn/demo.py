@@ -424,6 +424,17 @@ def constant_query_section(by_level: dict[tuple[str, str], dict], constant: dict
     return [*lines, ""]
 
 
+def hidden_tool_explanation(step: int) -> str:
+    """What hiding the tool from `step` does and why it tests TAIRNN's query (the demo's and study's reports)."""
+    return (
+        f"the frames leaving the tool and its shadow out from control step {step} on "
+        f"(`--env.hide_tool_from_step={step}`), as when it leaves the endoscope's view; the state still reports "
+        "its pose. The paper gives the tool leaving the view as why both models failed on its right-hand areas. "
+        "Once it is hidden nothing in the image says where the tool is, so an attention point can only follow it "
+        "through TAIRNN's queries, which read its position; with the constant query nothing of the attention can."
+    )
+
+
 def hidden_tool_section(
     by_level: dict[tuple[str, str], dict], hidden: dict[tuple[str, str | None], dict], step: int | None
 ) -> list[str]:
@@ -434,12 +445,7 @@ def hidden_tool_section(
     lines = [
         f"## With the tool hidden from step {step}",
         "",
-        "The same checkpoints on the same trials under `paper`, with the frames leaving the tool and its "
-        f"shadow out from control step {step} on (`--env.hide_tool_from_step={step}`), as when it leaves the "
-        "endoscope's view; the state still reports its pose. The paper gives the tool leaving the view as why "
-        "both models failed on its right-hand areas. Once it is hidden nothing in the image says where the tool "
-        "is, so an attention point can only follow it through TAIRNN's queries, which read its position; with the "
-        "constant query nothing of the attention can.",
+        f"The same checkpoints on the same trials under `paper`, with {hidden_tool_explanation(step)}",
         "",
         "| Model | Tool | Min. distance [mm] | Steps to min. | Success | Success I-V "
         "| Points following the sphere / the tool |",

@@ -136,19 +136,15 @@ def adopt_demo_evaluation(
 ) -> bool:
     """Copy the demo's evaluation of `checkpoint` into `eval_dir` (without its saved frames) when it was made
     with the study's settings, so the study does not run it again. Returns whether it did."""
-    settings = (
-        checkpoint,
-        distractors,
-        trials_per_area,
-        seed,
-        steps,
-        False,
-        policy_overrides,
-        hide_tool_from_step,
-    )
-    if evaluation_complete(eval_dir, *settings):
+    settings = (checkpoint, distractors, trials_per_area, seed, steps)
+    options = {
+        "save_frames": False,
+        "policy_overrides": policy_overrides,
+        "hide_tool_from_step": hide_tool_from_step,
+    }
+    if evaluation_complete(eval_dir, *settings, **options):
         return False
-    if not evaluation_complete(demo_eval, *settings):
+    if not evaluation_complete(demo_eval, *settings, **options):
         return False
     if Path(eval_dir).exists():
         shutil.rmtree(eval_dir)
@@ -360,12 +356,8 @@ def hidden_tool_sections(
     lines = [
         f"## With the tool hidden from step {step}",
         "",
-        "Every run evaluated again under `paper` on the same trials with the frames leaving the tool and its "
-        f"shadow out from control step {step} on (`--env.hide_tool_from_step={step}`), as when it leaves the "
-        "endoscope's view; the state still reports its pose. Nothing in the image then says where the tool is, "
-        "so an attention point can only follow it through TAIRNN's queries, which read its position (with the "
-        "constant query, nothing can). Differences in min distance are paired by trial (mean ± SE; in how many "
-        "trials the second came closer).",
+        f"Every run evaluated again under `paper` on the same trials, with {demo.hidden_tool_explanation(step)} "
+        "Differences in min distance are paired by trial (mean ± SE; in how many trials the second came closer).",
         "",
         *table_head(
             "Model",
@@ -617,10 +609,10 @@ def run_study(
         # every run with the tool hidden
         evaluations, ablations, hidden = [], [], []
         queries = (None, "constant") if constant_query else (None,)
-        settings_wanted = [(q, lv, None) for q in queries for lv in levels]
+        evaluation_settings = [(q, lv, None) for q in queries for lv in levels]
         if hide_tool_from_step is not None:
-            settings_wanted += [(q, "paper", hide_tool_from_step) for q in queries]
-        for query, lv, hide in settings_wanted:
+            evaluation_settings += [(q, "paper", hide_tool_from_step) for q in queries]
+        for query, lv, hide in evaluation_settings:
             for m, s in runs:
                 if query is not None and m != "tairnn":
                     continue
