@@ -11,6 +11,8 @@ evaluations (`evaluation_jobs`).
 """
 
 import contextlib
+import copy
+import functools
 import hashlib
 import io
 import json
@@ -96,12 +98,22 @@ FILLED_AT_TRAINING = ("optimizer", "scheduler", "policy.camera_pose")
 def resolved_train_config(config_path: Path, args: Sequence[str] = ()) -> dict:
     """A train config json with lerobot-train flags `args` applied and LeRobot's and the policy's defaults
     filled in, as plain JSON values."""
+    # Keyed on the file's text, so an edited config is parsed afresh.
+    text = Path(config_path).read_text()
+    return copy.deepcopy(_resolved_train_config(str(Path(config_path).resolve()), text, tuple(args)))
+
+
+# draccus builds lerobot-train's whole argument parser for every parse, reading the help of every field of
+# every registered policy from its source: 2-3 s on a slow CPU, and a pipeline resolves the same configs
+# several times (the seeds, each run's reuse check).
+@functools.lru_cache(maxsize=64)
+def _resolved_train_config(config_path: str, text: str, args: tuple[str, ...]) -> dict:
     import draccus
     from lerobot.configs.train import TrainPipelineConfig
 
     import lerobot_tairnn  # noqa: F401  (registers the policy types the config names)
 
-    return draccus.encode(draccus.parse(TrainPipelineConfig, config_path=str(config_path), args=list(args)))
+    return draccus.encode(draccus.parse(TrainPipelineConfig, config_path=config_path, args=list(args)))
 
 
 # lerobot-train flags the pipelines set themselves, with what to use instead.
@@ -393,6 +405,14 @@ def log_tail(log_path: Path, lines: int = 15) -> str:
     return "\n".join([line for line in text.splitlines() if line.strip()][-lines:])
 
 
+def wait_for_any_exit(processes: Sequence[subprocess.Popen], seconds: float) -> None:
+    """Sleep `seconds` (the progress bars' refresh) or until one of `processes` exits, whichever comes first:
+    the run waiting for a core, or for that run's end, starts at once."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline and all(process.poll() is None for process in processes):
+        time.sleep(0.05)
+
+
 def run_side_by_side(
     jobs: Sequence[Any], force: bool, parallel: int | None = None, after: dict[int, int] | None = None
 ) -> list[str]:
@@ -470,7 +490,7 @@ def run_side_by_side(
                 bars[i] = tqdm(desc=f"{job.label} {job.name}", unit=job.unit, position=len(bars), leave=True)
             if not running:
                 continue  # only jobs waiting for a failed one were left, and were dropped above
-            time.sleep(2.0)
+            wait_for_any_exit([process for _, _, process in running], seconds=2.0)
             for i, cmd, process in list(running):
                 job = jobs[i]
                 progress = read_progress(job.log_path)

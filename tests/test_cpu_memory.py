@@ -36,16 +36,25 @@ CHILD = textwrap.dedent(
 )
 
 
-def page_faults_per_round(keep: bool) -> list[int]:
-    out = subprocess.run(
-        [sys.executable, "-c", CHILD, str(int(keep))], check=True, capture_output=True, text=True
-    ).stdout
-    return [int(line) for line in out.split()]
+def page_faults_per_round() -> dict[bool, list[int]]:
+    """Page faults per round with the setting on (True) and off (False), the two children side by side."""
+    children = {
+        keep: subprocess.Popen(
+            [sys.executable, "-c", CHILD, str(int(keep))], stdout=subprocess.PIPE, text=True
+        )
+        for keep in (True, False)
+    }
+    faults = {}
+    for keep, child in children.items():
+        out, _ = child.communicate()
+        assert child.returncode == 0
+        faults[keep] = [int(line) for line in out.split()]
+    return faults
 
 
 def test_a_cpu_policy_makes_later_steps_reuse_freed_memory_instead_of_faulting_it_in_again():
-    kept = page_faults_per_round(keep=True)
-    default = page_faults_per_round(keep=False)
+    faults = page_faults_per_round()
+    kept, default = faults[True], faults[False]
     # The first round faults its ~115 MB in either way (about 29,000 pages of 4 KiB).
     assert kept[0] > 20_000 and default[0] > 20_000
     # Afterwards the kept heap serves the same blocks; glibc's default gives some back and faults them in again.

@@ -2,6 +2,7 @@
 `lerobot-eval` and `from_pretrained` on the checkpoint it wrote."""
 
 import json
+import runpy
 import shutil
 import subprocess
 import sys
@@ -49,7 +50,8 @@ def trained(request, small_dataset, tmp_path_factory):
             "--env.type=forceps",
             "--env_eval_freq=4",
             "--eval.n_episodes=2",
-            "--eval.batch_size=2",
+            "--eval.batch_size=2",  # in LeRobot's default AsyncVectorEnv, one worker process per episode
+            "--env.episode_length=25",
             # SARNN's run also keeps a weight average, so the stock loop's `update` hook and the rest of the
             # chain (checkpoint, lerobot-eval, from_pretrained) are exercised with one, and predicts the
             # pose 6 steps ahead, whose extra actions the stock dataset pads past each episode's end.
@@ -111,8 +113,12 @@ def test_lerobot_eval_runs_the_checkpoint(trained, tmp_path):
             f"--policy.path={checkpoint}",
             "--env.type=forceps",
             "--env.task=ForcepsApproach-v0",
+            "--env.episode_length=25",
             "--eval.n_episodes=2",
             "--eval.batch_size=2",
+            # In one process: the workers of LeRobot's default AsyncVectorEnv start from a forkserver that
+            # imports lerobot-eval, torch and all, again (12 s here); lerobot-train's rollout above runs them.
+            "--eval.use_async_envs=false",
             "--policy.device=cpu",
             f"--output_dir={tmp_path}",
         ]
@@ -143,28 +149,29 @@ def test_from_pretrained_matches_a_fresh_load(trained):
     assert actions[0].shape == (1, 7)
 
 
-def run_query_script(script: str, trained, small_dataset, *args: str) -> str | None:
-    """stdout of scripts/<script> on the trained checkpoint, or None once it has refused a SARNN one."""
+def run_query_script(script: str, trained, small_dataset, capsys, *args: str) -> str | None:
+    """stdout of scripts/<script> on the trained checkpoint, or None once it has refused a SARNN one.
+
+    Run as `python scripts/<script>` runs it, but in this process: a fresh one would spend most of the test
+    importing torch and LeRobot again."""
     name, out, _ = trained
     _, root = small_dataset
     checkpoint = out / "checkpoints" / "last" / "pretrained_model"
-    cmd = [
-        sys.executable,
-        str(Path(__file__).parents[1] / "scripts" / script),
-        f"--policy.path={checkpoint}",
-        f"--dataset.root={root}",
-        *args,
-    ]
-    proc = subprocess.run(cmd, env=child_env(HF_HUB_OFFLINE="1"), capture_output=True, text=True, timeout=300)
-    if name == "sarnn":
-        assert proc.returncode != 0 and "only TAIRNN's queries read the state" in proc.stderr
-        return None
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return proc.stdout
+    path = Path(__file__).parents[1] / "scripts" / script
+    argv = [str(path), f"--policy.path={checkpoint}", f"--dataset.root={root}", *args]
+    capsys.readouterr()
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(sys, "argv", argv)
+        if name == "sarnn":
+            with pytest.raises(SystemExit, match="only TAIRNN's queries read the state"):
+                runpy.run_path(str(path), run_name="__main__")
+            return None
+        runpy.run_path(str(path), run_name="__main__")
+    return capsys.readouterr().out
 
 
-def test_query_spread_script_reads_a_tairnn_checkpoint(trained, small_dataset):
-    stdout = run_query_script("tairnn_query_spread.py", trained, small_dataset, "--frames=20")
+def test_query_spread_script_reads_a_tairnn_checkpoint(trained, small_dataset, capsys):
+    stdout = run_query_script("tairnn_query_spread.py", trained, small_dataset, capsys, "--frames=20")
     if stdout is None:
         return
     rows = [line.split(":")[1].split() for line in stdout.splitlines() if "from the" in line]
@@ -174,11 +181,12 @@ def test_query_spread_script_reads_a_tairnn_checkpoint(trained, small_dataset):
     assert max(position_part) < min(bias_part)
 
 
-def test_query_gradients_script_trains_only_the_chosen_query_part(trained, small_dataset):
+def test_query_gradients_script_trains_only_the_chosen_query_part(trained, small_dataset, capsys):
     stdout = run_query_script(
         "tairnn_query_gradients.py",
         trained,
         small_dataset,
+        capsys,
         "--batch_size=2",
         "--train_batches=2",
         "--held_batches=1",

@@ -168,6 +168,18 @@ def test_a_finished_run_is_reused_only_while_its_config_is_unchanged(tmp_path):
     assert (job.train_dir / "checkpoints" / "last" / "pretrained_model" / "config.json").is_file()
 
 
+def test_a_resolved_config_follows_edits_of_its_file_and_is_the_callers_own(tmp_path):
+    config = json.loads((CONFIGS / "train_sarnn_quick.json").read_text())
+    config_path = tmp_path / "train_sarnn.json"
+    config_path.write_text(json.dumps(config))
+    first = resolved_train_config(config_path)
+    first["steps"] = -1  # the caller's copy: the next call does not see it
+    assert resolved_train_config(config_path)["steps"] == config["steps"]
+    config_path.write_text(json.dumps({**config, "steps": config["steps"] + 7}))
+    assert resolved_train_config(config_path)["steps"] == config["steps"] + 7
+    assert resolved_train_config(config_path, ["--batch_size=3"])["batch_size"] == 3
+
+
 def test_a_setting_newer_than_the_run_counts_as_changed_only_when_set_off_its_default(tmp_path):
     # A run from before a setting existed did what the setting's default does.
     config = json.loads((CONFIGS / "train_tairnn_quick.json").read_text())
