@@ -255,6 +255,9 @@ RECORDER_DATA_FUNCTIONS = (
 # Recorder hashes of earlier versions whose default recordings are the installed one's (see
 # gym_forceps.hashes.EQUIVALENT_HASHES). Old hash -> what changed.
 EQUIVALENT_RECORDER_SHA256 = {
+    "45b680567ceb976cebb33d689ea9e4ccffa6c1a9eb98e72947cd1663399aa1ce": (
+        "2026-12-20, --expert.approach_variation (default 1: the draws of the expert before it)"
+    ),
     "f804b2ba5a1d2fb6fb4735e6837cef0fea5c3e63c6e36d5b8ff41f2bac41efba": (
         "2026-12-21, --expert.approach_steps (default 28-37 steps, the range the expert drew from before)"
     ),

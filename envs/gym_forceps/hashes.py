@@ -35,10 +35,18 @@ HASHED_PARTS = {
 
 
 # Hashes of earlier versions that simulate what the installed one does, with its defaults: an edit that only
-# adds an option, whose default keeps the old behaviour, lists the hash it replaces here, so that datasets and
-# evaluations made before it are still reused. Old hash -> what changed.
+# adds an option whose default keeps the old behaviour, or an attribute that nothing simulated reads, lists the
+# hash it replaces here once a recording with the old code came out byte for byte the new one's, so that datasets
+# and evaluations made before it are still reused. Old hash -> what changed.
 EQUIVALENT_HASHES = {
     "code_sha256": {
+        "d9f83ad8daf41e1a08a9d6e1af2ed10abb0dc6ffb3a87d27d4a503b91465536b": (
+            "2026-12-19, the env's task_description (read by LeRobot's rollouts; what the env simulates and "
+            "draws is unchanged)"
+        ),
+        "1be6447b58d0cfea9829a9d21d508ad0c708e3144da6753d61bae800c7f59be6": (
+            "2026-12-20, the expert's approach_variation (default 1: the draws of the expert before it)"
+        ),
         "de793d79d9352eeb60b1fb008d67d6adc9ef708bd7983ef2d2948a043098a36a": (
             "2026-12-21, the expert's approach_steps (default 28-37 steps, the range it drew from before)"
         ),
