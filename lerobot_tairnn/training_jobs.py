@@ -423,7 +423,8 @@ def run_side_by_side(
     The runs of one label share the cores equally (two training runs on 2 cores: one thread each; a lone
     run: both). `after` maps the index of a job in `jobs` to the index of the job it waits for (an evaluation
     waits for the training of its checkpoint): its command is asked for only once that job has finished, and
-    it starts as soon as cores are free, so one model's evaluations run while the other model still trains.
+    it starts as soon as cores are free, ahead of the jobs still queued, so one model's evaluations run while
+    the other model still trains, and before the next training that has not started.
 
     A job needs `name`, `label`, `unit`, `log_path`, `command(force)` (None when there is nothing to do) and
     `finished()`. Returns "ran" or "reused" for each job, in order. Raises when a run fails (a non-zero exit,
@@ -457,17 +458,21 @@ def run_side_by_side(
     scratch: dict[int, str] = {}  # per running job: its TMPDIR (`child_tmpdir`)
     try:
         while queue or running or waiting:
+            ready = []
             for i in list(waiting):
                 if after[i] in done:
                     waiting.remove(i)
                     if (cmd := jobs[i].command(force)) is None:
                         done.add(i)
                     else:
-                        queue.append((i, cmd))
+                        ready.append((i, cmd))
                 elif after[i] in failed or after[i] in skipped:
                     waiting.remove(i)
                     skipped.append(i)
                     log.error("%s %s not run: %s failed", jobs[i].label, jobs[i].name, jobs[after[i]].name)
+            # A finished run's evaluations go ahead of the trainings still queued (a study's next training
+            # seed), so each run's results are in as soon as it has trained, not after the last training.
+            queue[:0] = ready
             busy = sum(threads[jobs[i].label] for i, _, _ in running)
             for i, cmd in list(queue):
                 job = jobs[i]

@@ -103,6 +103,15 @@ def test_an_evaluation_starts_when_its_training_ends_while_the_other_training_go
     assert second[0] >= long_.times()[1]  # waited for its own training
 
 
+def test_a_finished_runs_evaluation_goes_ahead_of_a_training_not_yet_started(tmp_path, monkeypatch):
+    # A study with several training seeds queues every training first: its results must not wait for them all.
+    monkeypatch.setattr(training_jobs, "cores", lambda: 1)
+    first, second = (TimedJob(name, "training", tmp_path, 0.3) for name in ("seed1", "seed2"))
+    evaluation = TimedJob("eval_seed1", "evaluation", tmp_path, 0.3)
+    assert run_side_by_side([first, second, evaluation], False, after={2: 0}) == ["ran"] * 3
+    assert first.times()[1] <= evaluation.times()[0] and evaluation.times()[1] <= second.times()[0]
+
+
 def test_a_job_waiting_for_a_failed_run_is_not_run_and_is_named(tmp_path, monkeypatch):
     monkeypatch.setattr(training_jobs, "cores", lambda: 2)
     jobs = [
