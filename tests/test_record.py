@@ -437,3 +437,82 @@ def test_repair_after_kill_inside_save_episode(recorded, tmp_path):
     assert ds.meta.stats["action"]["count"][0] == ep0_frames
     assert not data_1.exists() and not (root / "images").exists() and not (root / "tmpabc123").exists()
     assert repair_dataset(root) == []
+
+
+def load_compare_recordings():
+    import importlib.util
+
+    path = Path(__file__).parents[1] / "scripts" / "compare_recordings.py"
+    spec = importlib.util.spec_from_file_location("compare_recordings", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_compare_recordings_tells_equivalent_data_from_other_data(recorded, tmp_path, capsys):
+    """scripts/compare_recordings.py: another hash with the same data is an entry to list; other data is not."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from gym_forceps.hashes import EQUIVALENT_HASHES
+
+    compare = load_compare_recordings()
+    old = tmp_path / "old"
+    shutil.copytree(recorded[0], old)
+    info_path = old / "meta" / "camera_info.json"
+    info = json.loads(info_path.read_text())
+    info["env"]["code_sha256"] = "a" * 64
+    del info["env"]["hide_tool_from_step"]  # an option the earlier version did not have
+    info_path.write_text(json.dumps(info))
+    assert compare.main(["--roots", str(old), str(recorded[0])]) == 0
+    out = capsys.readouterr().out
+    assert "identical data/chunk-000/file-000.parquet" in out
+    assert "env.hide_tool_from_step only in the second" in out
+    assert (
+        f"add to EQUIVALENT_HASHES['code_sha256'] in envs/gym_forceps/hashes.py:\n    \"{'a' * 64}\"" in out
+    )
+
+    data = old / "data" / "chunk-000" / "file-000.parquet"
+    table = pq.read_table(data)
+    actions = table.column("action").to_pylist()
+    actions[5][0] += 1e-6
+    column = pa.array(actions, type=table.schema.field("action").type)
+    pq.write_table(table.set_column(table.schema.get_field_index("action"), "action", column), data)
+    info["env"]["code_sha256"] = next(iter(EQUIVALENT_HASHES["code_sha256"]))
+    info["env"]["distractors"] = "strong"
+    info_path.write_text(json.dumps(info))
+    assert compare.main(["--roots", str(old), str(recorded[0])]) == 1
+    out = capsys.readouterr().out
+    assert "DIFFERS   data/chunk-000/file-000.parquet: column 'action' first differs at row 5" in out
+    assert "DIFFERS   meta/camera_info.json: env.distractors: 'strong' against 'paper'" in out
+    assert "is listed as equivalent in EQUIVALENT_HASHES['code_sha256']" in out and "remove it" in out
+    with pytest.raises(SystemExit, match="not a LeRobot dataset"):
+        compare.main(["--roots", str(tmp_path / "nothing"), str(recorded[0])])
+
+
+def test_compare_recordings_records_a_commit_with_that_commits_code(recorded, tmp_path, monkeypatch, capsys):
+    """--commit exports the commit's tree and records with it ahead of the installed package."""
+    compare = load_compare_recordings()
+    if subprocess.run(["git", "-C", str(compare.REPO), "rev-parse", "HEAD"], capture_output=True).returncode:
+        pytest.skip("not a git checkout")
+    made = []
+
+    def record(code, root, episodes, seed, flags):
+        if code is not None:
+            compare.check_imported_from(code)  # gym_forceps and lerobot_tairnn come from the exported tree
+        made.append((code, episodes, seed, flags))
+        shutil.copytree(recorded[0], root)
+
+    monkeypatch.setattr(compare, "record", record)
+    argv = ["--commit", "HEAD", "--episodes", "2", "--seed", str(SEED), "--output_dir", str(tmp_path)]
+    assert compare.main([*argv, "--recorder_flag=--env.distractors=paper"]) == 0
+    assert made == [
+        (tmp_path / "code-old", 2, SEED, ["--env.distractors=paper"]),
+        (None, 2, SEED, made[1][3]),
+    ]
+    assert (tmp_path / "code-old" / "envs" / "gym_forceps" / "hashes.py").is_file()
+    assert "nothing to list" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="not a commit"):
+        compare.main(["--commit", "no-such-revision", "--output_dir", str(tmp_path)])
+    (tmp_path / "code-old" / "envs" / "gym_forceps").rename(tmp_path / "elsewhere")
+    with pytest.raises(SystemExit, match="is not what Python imports"):  # the installed one would be
+        compare.check_imported_from(tmp_path / "code-old")

@@ -37,7 +37,8 @@ HASHED_PARTS = {
 # Hashes of earlier versions that simulate what the installed one does, with its defaults: an edit that only
 # adds an option whose default keeps the old behaviour, or an attribute that nothing simulated reads, lists the
 # hash it replaces here once a recording with the old code came out byte for byte the new one's, so that datasets
-# and evaluations made before it are still reused. Old hash -> what changed.
+# and evaluations made before it are still reused (`python scripts/compare_recordings.py --commit <old>` makes
+# the recordings, compares them and prints the entry). Old hash -> what changed.
 EQUIVALENT_HASHES = {
     "code_sha256": {
         "d9f83ad8daf41e1a08a9d6e1af2ed10abb0dc6ffb3a87d27d4a503b91465536b": (
