@@ -211,6 +211,7 @@ def compare_roots(old: Path, new: Path) -> bool:
         if rel.endswith(".parquet"):
             difference = compare_parquet(a, b)
         elif rel.endswith(".json"):
+            # LeRobot writes stats.json's features in an order that changes from process to process.
             difference = None if json.loads(a.read_text()) == json.loads(b.read_text()) else "other values"
         elif rel.endswith(".mp4"):
             difference = compare_video(a, b)
