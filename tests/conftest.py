@@ -50,3 +50,19 @@ def steel_grey_pixels():
     """Counts a frame's pixels of the tool's grey steel (the mat is red, the sphere pale, the drape dark
     green): well over 50 with the tool in view, under 15 without it, at every disturbance level."""
     return count_steel_grey_pixels
+
+
+@pytest.fixture
+def load_script():
+    """Loads a module of scripts/ (not a package) from its file: `load_script("seed_table")`."""
+    import importlib.util
+    from pathlib import Path
+
+    def load(name: str):
+        path = Path(__file__).parents[1] / "scripts" / f"{name}.py"
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    return load

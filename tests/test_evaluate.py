@@ -170,19 +170,7 @@ def test_over_training_seeds_pools_runs_and_pairs_them_by_seed():
     assert trial_stats.over_training_seeds(twice)["difference"]["seeds"] == [2]  # seed 1 is ambiguous
 
 
-def load_script(name: str):
-    """A module of scripts/ (not a package), loaded from its file."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).parents[1] / "scripts" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_seed_table_script_reads_the_seed_from_each_checkpoint(tmp_path, capsys, monkeypatch):
+def test_seed_table_script_reads_the_seed_from_each_checkpoint(load_script, tmp_path, capsys, monkeypatch):
     import sys
 
     seed_table = load_script("seed_table")
@@ -229,7 +217,7 @@ def test_seed_table_script_reads_the_seed_from_each_checkpoint(tmp_path, capsys,
         seed_table.main()
 
 
-def test_closest_approach_finds_where_the_tool_first_rests():
+def test_closest_approach_finds_where_the_tool_first_rests(load_script):
     closest_approach = load_script("closest_approach")
     sphere = np.array([0.0, 0.1, 0.0])
 
@@ -533,7 +521,9 @@ def test_an_evaluation_with_the_tool_hidden_says_so_and_its_frames_show_no_tool(
         )
 
 
-def test_closest_approach_script_gives_the_offset_at_each_trials_minimum(tmp_path, capsys, monkeypatch):
+def test_closest_approach_script_gives_the_offset_at_each_trials_minimum(
+    load_script, tmp_path, capsys, monkeypatch
+):
     import sys
 
     closest_approach = load_script("closest_approach")

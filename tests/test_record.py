@@ -439,23 +439,13 @@ def test_repair_after_kill_inside_save_episode(recorded, tmp_path):
     assert repair_dataset(root) == []
 
 
-def load_compare_recordings():
-    import importlib.util
-
-    path = Path(__file__).parents[1] / "scripts" / "compare_recordings.py"
-    spec = importlib.util.spec_from_file_location("compare_recordings", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_compare_recordings_tells_equivalent_data_from_other_data(recorded, tmp_path, capsys):
+def test_compare_recordings_tells_equivalent_data_from_other_data(recorded, tmp_path, capsys, load_script):
     """scripts/compare_recordings.py: another hash with the same data is an entry to list; other data is not."""
     import pyarrow as pa
     import pyarrow.parquet as pq
     from gym_forceps.hashes import EQUIVALENT_HASHES
 
-    compare = load_compare_recordings()
+    compare = load_script("compare_recordings")
     old = tmp_path / "old"
     shutil.copytree(recorded[0], old)
     info_path = old / "meta" / "camera_info.json"
@@ -489,9 +479,11 @@ def test_compare_recordings_tells_equivalent_data_from_other_data(recorded, tmp_
         compare.main(["--roots", str(tmp_path / "nothing"), str(recorded[0])])
 
 
-def test_compare_recordings_records_a_commit_with_that_commits_code(recorded, tmp_path, monkeypatch, capsys):
+def test_compare_recordings_records_a_commit_with_that_commits_code(
+    recorded, tmp_path, monkeypatch, capsys, load_script
+):
     """--commit exports the commit's tree and records with it ahead of the installed package."""
-    compare = load_compare_recordings()
+    compare = load_script("compare_recordings")
     if subprocess.run(["git", "-C", str(compare.REPO), "rev-parse", "HEAD"], capture_output=True).returncode:
         pytest.skip("not a git checkout")
     made = []
