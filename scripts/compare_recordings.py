@@ -136,8 +136,8 @@ def compare_parquet(a: Path, b: Path) -> str | None:
     return None
 
 
-def compare_video(a: Path, b: Path) -> str:
-    """What differs between two videos whose bytes differ: frame count, or the largest pixel difference."""
+def compare_video(a: Path, b: Path) -> str | None:
+    """None when two videos whose bytes differ decode to the same frames, else what differs."""
     import av
 
     def frames(path: Path) -> list[np.ndarray]:
@@ -150,11 +150,7 @@ def compare_video(a: Path, b: Path) -> str:
     worst = max(
         (int(np.abs(x.astype(int) - y.astype(int)).max()) for x, y in zip(fa, fb, strict=True)), default=0
     )
-    return (
-        f"bytes differ; {len(fa)} frames, largest pixel difference {worst}"
-        if worst
-        else (f"bytes differ, the {len(fa)} decoded frames are identical")
-    )
+    return f"{len(fa)} frames, largest pixel difference {worst}" if worst else None
 
 
 def split_camera_info(info: dict) -> tuple[dict, dict]:
@@ -215,7 +211,6 @@ def compare_roots(old: Path, new: Path) -> bool:
             difference = None if json.loads(a.read_text()) == json.loads(b.read_text()) else "other values"
         elif rel.endswith(".mp4"):
             difference = compare_video(a, b)
-            difference = None if difference.endswith("are identical") else difference
         else:
             difference = "bytes differ"
         same &= difference is None
@@ -228,6 +223,7 @@ def compare_roots(old: Path, new: Path) -> bool:
             print(f"note      {camera_info}: {line}")
         same &= not differing
         print_entries(hashes_old, hashes_new, same)
+    print(f"{old} and {new} hold {'the same data' if same else 'different data'}.")
     return same
 
 

@@ -467,6 +467,8 @@ def test_compare_recordings_tells_equivalent_data_from_other_data(recorded, tmp_
     actions[5][0] += 1e-6
     column = pa.array(actions, type=table.schema.field("action").type)
     pq.write_table(table.set_column(table.schema.get_field_index("action"), "action", column), data)
+    videos = old / "videos" / "observation.image" / "chunk-000"
+    (videos / "file-000.mp4").write_bytes((videos / "file-001.mp4").read_bytes())  # episode 1's frames
     info["env"]["code_sha256"] = next(iter(EQUIVALENT_HASHES["code_sha256"]))
     info["env"]["distractors"] = "strong"
     info_path.write_text(json.dumps(info))
@@ -474,6 +476,9 @@ def test_compare_recordings_tells_equivalent_data_from_other_data(recorded, tmp_
     out = capsys.readouterr().out
     assert "DIFFERS   data/chunk-000/file-000.parquet: column 'action' first differs at row 5" in out
     assert "DIFFERS   meta/camera_info.json: env.distractors: 'strong' against 'paper'" in out
+    assert (
+        "DIFFERS   videos/observation.image/chunk-000/file-000.mp4: " in out and "hold different data" in out
+    )
     assert "is listed as equivalent in EQUIVALENT_HASHES['code_sha256']" in out and "remove it" in out
     with pytest.raises(SystemExit, match="not a LeRobot dataset"):
         compare.main(["--roots", str(tmp_path / "nothing"), str(recorded[0])])
