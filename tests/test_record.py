@@ -55,7 +55,8 @@ def saved_episodes(root: Path) -> int:
 def start_recorder(root: Path, num_episodes: int) -> subprocess.Popen:
     return subprocess.Popen(
         [CLI, *cli_args(root, num_episodes)],
-        env=child_env(HF_HUB_OFFLINE="1"),
+        # faulthandler prints every thread's stack on SIGABRT: what a recorder that hangs was waiting on.
+        env=child_env(HF_HUB_OFFLINE="1", PYTHONFAULTHANDLER="1"),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -404,7 +405,12 @@ def test_ctrl_c_keeps_saved_episodes(tmp_path):
     proc = start_recorder(root, num_episodes=requested)
     wait_for_episodes(proc, root, 1)
     proc.send_signal(signal.SIGINT)
-    output, _ = proc.communicate(timeout=60)
+    try:
+        output, _ = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:  # seen once in about fifty runs of the suite, 2026-12-24
+        proc.send_signal(signal.SIGABRT)
+        output, _ = proc.communicate(timeout=30)
+        pytest.fail(f"the recorder did not stop within 60 s of SIGINT; its threads:\n{output[-8000:]}")
     assert proc.returncode == 130, output[-3000:]
     assert "Rerun with --resume=true" in output
     ds = LeRobotDataset(REPO_ID, root=root)
