@@ -30,6 +30,8 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
+from lerobot_tairnn.training_jobs import child_env
+
 REPO = Path(__file__).resolve().parents[1]
 HASH_KEYS = {  # camera_info section -> the hashes it holds, and the list an old one of them is added to
     "env": {
@@ -65,12 +67,10 @@ def export_commit(rev: str, dest: Path) -> str:
 
 def code_env(code: Path | None) -> dict[str, str]:
     """Environment that imports lerobot_tairnn and gym_forceps from `code` (None: the installed ones)."""
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "HF_HUB_OFFLINE": "1"}
-    if code is not None:
-        env["PYTHONPATH"] = os.pathsep.join(
-            [str(code), str(code / "envs"), *filter(None, [os.environ.get("PYTHONPATH")])]
-        )
-    return env
+    if code is None:
+        return child_env(HF_HUB_OFFLINE="1")
+    path = [str(code), str(code / "envs"), *filter(None, [os.environ.get("PYTHONPATH")])]
+    return child_env(HF_HUB_OFFLINE="1", PYTHONPATH=os.pathsep.join(path))
 
 
 def check_imported_from(code: Path) -> None:
