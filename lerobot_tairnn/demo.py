@@ -5,7 +5,8 @@
 
 Stages (each is reused when its output is already complete, unless --force):
     1. record   the default 15-episode dataset (lerobot-tairnn-record) -> <out>/data
-                (a partial dataset is completed with --resume=true)
+                (a partial dataset is completed with --resume=true; --initial_areas cycle starts the
+                episodes in areas I-V in turn instead of where each seed draws them)
     2. train    SARNN and TAIRNN with the stock lerobot-train and configs/train_<model>_quick.json
                 (plus any --<model>_flag and --train_flag, passed on to that model's lerobot-train),
        + eval   side by side with one core each -> <out>/train/<model>, output in <out>/train/<model>.log
@@ -46,7 +47,7 @@ from typing import Any
 from lerobot_tairnn import trial_stats
 from lerobot_tairnn.env_config import check_hide_tool_from_step
 from lerobot_tairnn.evaluation_jobs import EvalJob
-from lerobot_tairnn.record import simulation_mismatch
+from lerobot_tairnn.record import INITIAL_AREA_MODES, recorded_env_setting, simulation_mismatch
 from lerobot_tairnn.training_jobs import (
     TrainJob,
     check_train_flags,
@@ -131,13 +132,26 @@ def dataset_episodes(root: Path) -> int:
 
 
 def record_dataset(
-    root: Path, num_episodes: int, seed: int = 0, force: bool = False, repo_id: str | None = None
+    root: Path,
+    num_episodes: int,
+    seed: int = 0,
+    force: bool = False,
+    repo_id: str | None = None,
+    initial_areas: str = "random",
 ) -> str:
-    """Record `num_episodes` expert demonstrations at `root`; complete a partial dataset, reuse a full one."""
+    """Record `num_episodes` expert demonstrations at `root` (`initial_areas`: the recorder's
+    `--env.initial_areas`); complete a partial dataset, reuse a full one."""
     root = Path(root)
     if force and root.exists():
         shutil.rmtree(root)
     have = dataset_episodes(root)
+    recorded_areas = recorded_env_setting(root, "initial_areas") if have else initial_areas
+    if recorded_areas != initial_areas:
+        raise RuntimeError(
+            f"The dataset at {root} was recorded with --initial_areas {recorded_areas}, not {initial_areas}. "
+            "Pass another --output_dir, or delete it and the runs trained on it (or pass --force, which redoes "
+            "every stage) to record it again."
+        )
     if have >= num_episodes:
         mismatch = simulation_mismatch(root)
         if mismatch:
@@ -154,10 +168,19 @@ def record_dataset(
         f"--dataset.num_episodes={num_episodes}",
         f"--seed={seed}",
     ]
+    if initial_areas != "random":
+        cmd.append(f"--env.initial_areas={initial_areas}")
     if root.exists():
         cmd.append("--resume=true")
     run_command(cmd)
     return "ran"
+
+
+def areas_text(initial_areas: str) -> str:
+    """How the recording chose each episode's initial area, for the reports."""
+    if initial_areas == "cycle":
+        return "the episodes start in areas I-V in turn (`--initial_areas cycle`)"
+    return "each episode's initial area drawn from its seed (`--initial_areas random`)"
 
 
 # -------------------------------------------------------------------------------------------- training
@@ -531,7 +554,8 @@ def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) 
         "",
         f"- Machine: {machine_description()}",
         f"- Data: {settings['num_episodes']} scripted demonstrations recorded with distractors `paper` "
-        f"(`{Path(settings['data_root']).name}/`), as the paper's 15 teleoperated trials.",
+        f"(`{Path(settings['data_root']).name}/`), as the paper's 15 teleoperated trials; "
+        f"{areas_text(settings.get('initial_areas', 'random'))}.",
         f"- Evaluation: 5 initial areas × {n} trials × {settings['steps']} steps, one inference per step, "
         f"base seed {settings['seed']} (both models face identical initial conditions trial for trial). "
         "The paper ran 3 trials per area on the real robot.",
@@ -643,18 +667,19 @@ def run_demo(
     training_steps: int | None = None,
     train_flags: dict[str, Sequence[str]] | None = None,
     hide_tool_from_step: int | None = None,
+    initial_areas: str = "random",
 ) -> Path:
     """The whole `make demo` pipeline; returns the report path. `training_steps` overrides the quick
     configs' optimiser steps (None: what they set); `train_flags[model]` are lerobot-train flags added to that
     model's config (checked by `check_train_flags`); `hide_tool_from_step` adds the evaluations with the tool
-    hidden from that step (None: none)."""
+    hidden from that step (None: none); `initial_areas` is the recorder's `--env.initial_areas`."""
     train_flags = {m: tuple((train_flags or {}).get(m, ())) for m in MODELS}
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     timer = StageTimer(output_dir)
     data_root = output_dir / "data"
     repo_id = f"local/forceps{num_episodes}"
-    timer.run("record", lambda: record_dataset(data_root, num_episodes, seed, force, repo_id))
+    timer.run("record", lambda: record_dataset(data_root, num_episodes, seed, force, repo_id, initial_areas))
     jobs = [
         TrainJob(
             m,
@@ -726,6 +751,7 @@ def run_demo(
         "data_root": str(data_root),
         "train_flags": train_flags,
         "hide_tool_from_step": hide_tool_from_step,
+        "initial_areas": initial_areas,
     }
     report = write_report(output_dir, timer, settings)
     log.info("report: %s", report)
@@ -754,6 +780,13 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
         default=list(DISTRACTOR_LEVELS),
         choices=DISTRACTOR_LEVELS,
         help="disturbance levels to evaluate (paper is always evaluated)",
+    )
+    parser.add_argument(
+        "--initial_areas",
+        choices=INITIAL_AREA_MODES,
+        default="random",
+        help="where the recorded episodes start (the recorder's --env.initial_areas): random, drawn from each "
+        "episode's seed (15 episodes: 5 / 5 / 1 / 2 / 2 in areas I-V), or cycle, areas I-V in turn",
     )
     parser.add_argument("--force", action="store_true", help="redo every stage even when its output exists")
     for name, whose in (("train_flag", "both models'"), *((f"{m}_flag", f"{m.upper()}'s") for m in MODELS)):
@@ -816,6 +849,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         args.training_steps,
         train_flags,
         args.hide_tool_from_step,
+        args.initial_areas,
     )
     print(f"wrote {report}")
 

@@ -242,6 +242,13 @@ def env_settings(cfg: RecordConfig) -> dict:
     }
 
 
+def recorded_env_setting(root: Path, key: str):
+    """The env setting `key` the dataset at `root` was recorded with, from `meta/camera_info.json` (for a
+    setting added after the recording was made, the value recordings had before it)."""
+    stored = (read_camera_info(root) or {}).get("env", {})
+    return stored.get(key, LEGACY_ENV_SETTINGS.get(key))
+
+
 # What of this module decides a recording's content (which seeds and areas, the env, the frames kept); the
 # rest (resume, repair, progress, errors) does not, and editing it should not force re-recordings.
 RECORDER_DATA_FUNCTIONS = (

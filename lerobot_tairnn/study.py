@@ -31,6 +31,10 @@ tool out from control step N on (and, with `--constant_query`, every TAIRNN run 
 `<out>/<model>-<N>demos[-seed<S>]-paper-tool-hidden-<N>[-constant-query]/`, paired by trial in the report
 with the run's own evaluation and SARNN with TAIRNN.
 
+With `--initial_areas cycle`, the recordings start their episodes in areas I-V in turn (the recorder's
+`--env.initial_areas=cycle`, 3 / 9 / 27 per area) instead of where each episode's seed draws them (15
+episodes: 5 / 5 / 1 / 2 / 2); use its own `--output_dir`, since a recording is never reused with other areas.
+
 Finished stages are reused. The run of `make demo` (`--demo_dir`, default outputs/demo) is reused for the
 count it recorded (15 by default): same recorder, seed and configs, so it is the same experiment.
 """
@@ -48,7 +52,7 @@ from typing import Any
 from lerobot_tairnn import demo, trial_stats
 from lerobot_tairnn.env_config import check_hide_tool_from_step
 from lerobot_tairnn.evaluation_jobs import EvalJob, evaluation_complete
-from lerobot_tairnn.record import simulation_mismatch
+from lerobot_tairnn.record import recorded_env_setting, simulation_mismatch
 from lerobot_tairnn.training_jobs import TrainJob, checkpoint_path, configured_seed, configured_steps
 from lerobot_tairnn.trial_stats import AREAS
 
@@ -87,12 +91,16 @@ def demo_run_reusable(
     config_dir: Path | None,
     steps: dict[str, int] | None = None,
     train_flags: dict[str, tuple[str, ...]] | None = None,
+    initial_areas: str = "random",
 ) -> bool:
-    """Whether `make demo` already recorded `demos` episodes with this seed and trained both models with the
-    settings the configs hold now (and `steps[model]` optimiser steps and the lerobot-train flags
-    `train_flags[model]`, where given)."""
+    """Whether `make demo` already recorded `demos` episodes with this seed and `initial_areas` and trained
+    both models with the settings the configs hold now (and `steps[model]` optimiser steps and the
+    lerobot-train flags `train_flags[model]`, where given)."""
     data = Path(demo_dir) / "data"
     if demo.dataset_episodes(data) != demos:
+        return False
+    if recorded_env_setting(data, "initial_areas") != initial_areas:
+        log.info("not reusing the demo's dataset %s: its initial areas are not %s", data, initial_areas)
         return False
     mismatch = simulation_mismatch(data)
     if mismatch:
@@ -443,7 +451,8 @@ def write_study_report(
         "",
         f"- Machine: {demo.machine_description()}",
         f"- Demonstrations: {', '.join(map(str, demos_list))} scripted episodes recorded with distractors "
-        f"`paper`, seed base {settings['seed']} (smaller datasets are prefixes of larger ones); each model "
+        f"`paper`, seed base {settings['seed']} (smaller datasets are prefixes of larger ones), "
+        f"{demo.areas_text(settings.get('initial_areas', 'random'))}; each model "
         f"trained with configs/train_<model>_quick.json on {seeds_text(rows)}"
         + training_steps_text(settings.get("train_steps", {}))
         + train_flags_text(settings.get("train_flags", {}))
@@ -545,9 +554,11 @@ def run_study(
     train_flags: dict[str, Sequence[str]] | None = None,
     constant_query: bool = False,
     hide_tool_from_step: int | None = None,
+    initial_areas: str = "random",
 ) -> Path:
     """The whole `make study` pipeline; returns the report path. `steps` is per evaluation trial; the
-    training steps follow `training_steps` with `steps_growth` (0: the presets' steps for every count).
+    training steps follow `training_steps` with `steps_growth` (0: the presets' steps for every count);
+    `initial_areas` is the recorder's `--env.initial_areas`.
     `training_seeds` trains every model and count once per seed (default: the configs' own seed);
     `train_flags[model]` are lerobot-train flags added to that model's config (checked by
     `training_jobs.check_train_flags`); `constant_query` evaluates every TAIRNN run once more at every level
@@ -577,7 +588,7 @@ def run_study(
             demo_dir is not None
             and not force
             and any(s is None for _, s in runs)
-            and demo_run_reusable(demo_dir, n, seed, config_dir, train_steps[n], train_flags)
+            and demo_run_reusable(demo_dir, n, seed, config_dir, train_steps[n], train_flags, initial_areas)
         )
         repo_id = f"local/forceps{n}"
         train_dirs = {(m, s): output_dir / "train" / f"{m}-{n}demos{seed_tag(s)}" for m, s in runs}
@@ -589,7 +600,9 @@ def run_study(
             data_root = output_dir / "data" / f"forceps{n}"
             timer.run(
                 f"record {n}",
-                lambda r=data_root, n=n, rid=repo_id: demo.record_dataset(r, n, seed, force, rid),
+                lambda r=data_root, n=n, rid=repo_id: demo.record_dataset(
+                    r, n, seed, force, rid, initial_areas
+                ),
             )
         jobs = [
             TrainJob(
@@ -668,6 +681,7 @@ def run_study(
         "train_steps": train_steps,
         "train_flags": train_flags,
         "hide_tool_from_step": hide_tool_from_step,
+        "initial_areas": initial_areas,
     }
     report = write_study_report(output_dir, rows, timer, settings, ablation_rows, hidden_rows)
     log.info("report: %s", report)
@@ -738,6 +752,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         train_flags,
         args.constant_query,
         hide_tool_from_step=args.hide_tool_from_step,
+        initial_areas=args.initial_areas,
     )
     print(f"wrote {report}")
 

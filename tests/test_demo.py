@@ -50,10 +50,15 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
         "--tairnn_flag",
         "policy.future_pose_horizon=4",  # the config says 30
         "--hide_tool_from_step=3",
+        "--initial_areas=cycle",
     ]
     main(args)
     report = (out / "report.md").read_text()
     assert "Table I" in report and "SARNN" in report and "TAIRNN" in report
+    # the recorder got --env.initial_areas=cycle: episodes 0 and 1 start in areas I and II
+    episodes = json.loads((out / "data" / "meta" / "camera_info.json").read_text())["recording"]["episodes"]
+    assert [e["initial_area"] for e in episodes] == ["I", "II"]
+    assert "the episodes start in areas I-V in turn" in report
     assert (
         "flags beyond the config: `--policy.attention_loss_warmup_steps=1 --policy.future_pose_horizon=4`"
         in report
@@ -160,6 +165,36 @@ def test_a_finished_dataset_is_reused_only_when_recorded_on_the_installed_scene(
     else:  # a dataset from before scene hashes cannot be checked: reused, with a warning
         assert record_dataset(root, 2) == "reused"
     assert (root / "meta" / "info.json").is_file()
+
+
+def test_a_dataset_is_reused_only_with_the_initial_areas_it_was_recorded_with(tmp_path, monkeypatch):
+    from lerobot_tairnn import demo
+
+    root = tmp_path / "data"
+    (root / "meta").mkdir(parents=True)
+    (root / "meta" / "info.json").write_text(json.dumps({"total_episodes": 2}))
+    hashes = {
+        "scene_sha256": scene_sha256(),
+        "constants_sha256": constants_sha256(),
+        "code_sha256": code_sha256(),
+    }
+    write_camera_info(
+        root,
+        {"env": {**hashes, "initial_areas": "cycle"}, "recording": {"recorder_sha256": recorder_sha256()}},
+    )
+    assert record_dataset(root, 2, initial_areas="cycle") == "reused"
+    commands = []
+    monkeypatch.setattr(demo, "run_command", commands.append)
+    for episodes in (2, 3):  # neither reused nor completed with other areas
+        with pytest.raises(
+            RuntimeError, match="recorded with --initial_areas cycle, not random.*--output_dir"
+        ):
+            record_dataset(root, episodes)
+    assert commands == [] and (root / "meta" / "info.json").is_file()
+    assert record_dataset(root, 3, initial_areas="cycle") == "ran"  # completed with the same areas
+    assert "--resume=true" in commands[-1] and "--env.initial_areas=cycle" in commands[-1]
+    record_dataset(tmp_path / "default", 2)
+    assert not any("initial_areas" in arg for arg in commands[-1])  # the recorder's own default
 
 
 def test_the_stage_table_counts_only_the_stages_of_this_invocation():

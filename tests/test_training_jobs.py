@@ -251,6 +251,8 @@ def test_the_study_reuses_the_demo_runs_only_while_their_settings_match(tmp_path
     for model in demo.MODELS:
         fake_finished_run(tmp_path / "train" / model, resolved_train_config(demo.train_config_path(model)))
     assert study.demo_run_reusable(tmp_path, 15, seed=0, config_dir=None)
+    # a dataset without the setting was recorded with the draw from each seed
+    assert not study.demo_run_reusable(tmp_path, 15, seed=0, config_dir=None, initial_areas="cycle")
 
     stale = resolved_train_config(demo.train_config_path("sarnn"))
     stale["policy"]["augmentation"]["state_noise_std"] = 0.05
