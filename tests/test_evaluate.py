@@ -565,3 +565,60 @@ def test_closest_approach_script_gives_the_offset_at_each_trials_minimum(
     with pytest.raises(SystemExit, match="no table1.json"):
         monkeypatch.setattr(sys, "argv", ["closest_approach.py", str(tmp_path)])
         closest_approach.main()
+
+
+def test_hidden_tool_effect_measures_the_first_steps_point_shift_and_the_rollouts_gap(
+    load_script, tmp_path, capsys
+):
+    effect = load_script("hidden_tool_effect")
+
+    def trial(seed, first_points, tips_mm, min_distance):
+        return {
+            "seed": seed,
+            "min_distance_mm": min_distance,
+            "initial_tool_tip_m": [0.0, 0.0, 0.0],
+            "tool_tip_m": [[x / 1000, 0.0, 0.0] for x in tips_mm],
+            "attention_points": [first_points, first_points],
+        }
+
+    def write(name, hidden, trials, checkpoint="ckpt"):
+        table = {
+            "model": "tairnn",
+            "checkpoint": checkpoint,
+            "distractors": "paper",
+            "hide_tool_from_step": hidden,
+        }
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "table1.json").write_text(json.dumps({**table, "trials": trials}))
+        return str(tmp_path / name)
+
+    tips = [2.0 * (s + 1) for s in range(30)]  # 2 mm a step along x
+    seen = write(
+        "seen", None, [trial(1, [[0.5, 0.5], [0.2, 0.2]], tips, 8.0), trial(2, [[0.5, 0.5]] * 2, tips, 6.0)]
+    )
+    # hidden: trial 1's second point moves 3/64 of the image right (3 px), trial 2's first 6 px down; trial 1's
+    # tip is 1 mm behind from the first step on, trial 2's 4 mm ahead from step 10 on; 9 is a trial not in view
+    late = [x + (4.0 if s >= 9 else 0.0) for s, x in enumerate(tips)]
+    unseen = write(
+        "unseen",
+        0,
+        [
+            trial(2, [[0.5, 0.5 + 6 / 64], [0.5, 0.5]], late, 7.0),
+            trial(1, [[0.5, 0.5], [0.2 + 3 / 64, 0.2]], [x - 1.0 for x in tips], 11.0),
+            trial(9, [[0.0, 0.0]] * 2, tips, 50.0),
+        ],
+    )
+    effect.main([seen, unseen])
+    row = capsys.readouterr().out.splitlines()[-1]
+    # point shifts per point: (0 + 6) / 2 = 3 and (3 + 0) / 2 = 1.5 px; first move 2 mm; tip gaps (1 + 0) / 2, (1 + 4) / 2, (1 + 4) / 2
+    assert (
+        row
+        == "| seen | TAIRNN | 2 | 2.25 (largest 3.00) | 2.00 | 0.50 / 2.50 / 2.50 | +2.00 ± 1.00 mm (closer in 0 of 2) |"
+    )
+    with pytest.raises(SystemExit):  # the hidden run first
+        effect.main([unseen, seen])
+    assert "put the in-view run first" in capsys.readouterr().err
+    other = write("other", 0, [trial(1, [[0.5, 0.5]] * 2, tips, 8.0)], checkpoint="another")
+    with pytest.raises(SystemExit):
+        effect.main([seen, other])
+    assert "differ in checkpoint" in capsys.readouterr().err
