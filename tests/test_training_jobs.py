@@ -598,10 +598,14 @@ def test_the_study_command_passes_the_training_seeds(monkeypatch, tmp_path):
     assert captured["args"][-3] is None  # the configs' own seed
     assert captured["args"][-2] == {"sarnn": (), "tairnn": ("--policy.point_temperature=0.01",)}
     assert captured["args"][-1] is True
-    assert captured["kwargs"] == {"hide_tool_from_step": None}
-    study.main(["--output_dir", str(tmp_path), "--hide_tool_from_step=0"])
-    assert captured["kwargs"] == {"hide_tool_from_step": 0}
-    for bad in ("--sarnn_flag=--policy.point_temperature=0.01", "--hide_tool_from_step=-1"):
+    assert captured["kwargs"] == {"hide_tool_from_step": None, "initial_areas": "random"}
+    study.main(["--output_dir", str(tmp_path), "--hide_tool_from_step=0", "--initial_areas", "cycle"])
+    assert captured["kwargs"] == {"hide_tool_from_step": 0, "initial_areas": "cycle"}
+    for bad in (
+        "--sarnn_flag=--policy.point_temperature=0.01",
+        "--hide_tool_from_step=-1",
+        "--initial_areas=balanced",
+    ):
         with pytest.raises(SystemExit):  # a usage error, before anything runs
             study.main(["--output_dir", str(tmp_path / "new"), bad])
     assert not (tmp_path / "new").exists()
