@@ -242,11 +242,15 @@ def env_settings(cfg: RecordConfig) -> dict:
     }
 
 
+def stored_env_setting(camera_info: dict | None, key: str):
+    """The env setting `key` a recording's `camera_info.json` holds (for a setting added after the recording
+    was made, the value recordings had before it)."""
+    return (camera_info or {}).get("env", {}).get(key, LEGACY_ENV_SETTINGS.get(key))
+
+
 def recorded_env_setting(root: Path, key: str):
-    """The env setting `key` the dataset at `root` was recorded with, from `meta/camera_info.json` (for a
-    setting added after the recording was made, the value recordings had before it)."""
-    stored = (read_camera_info(root) or {}).get("env", {})
-    return stored.get(key, LEGACY_ENV_SETTINGS.get(key))
+    """The env setting `key` the dataset at `root` was recorded with (`stored_env_setting`)."""
+    return stored_env_setting(read_camera_info(root), key)
 
 
 # What of this module decides a recording's content (which seeds and areas, the env, the frames kept); the
@@ -591,7 +595,7 @@ def check_compatible(root: Path, cfg: RecordConfig) -> None:
         problems.append("no meta/camera_info.json (not recorded by lerobot-tairnn-record)")
     else:
         for key, value in env_settings(cfg).items():
-            have = stored.get("env", {}).get(key, LEGACY_ENV_SETTINGS.get(key))
+            have = stored_env_setting(stored, key)
             if have != value:
                 problems.append(f"env {key} {have!r} != {value!r}")
         mismatch = simulation_mismatch(root)

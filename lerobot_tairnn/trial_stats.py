@@ -248,15 +248,18 @@ def over_training_seeds(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return {"models": models, "difference": difference}
 
 
+def paired_trials(first: Mapping[str, Any], second: Mapping[str, Any]) -> list[tuple[dict, dict]]:
+    """The (first, second) trials of two evaluations that share a trial seed, in `first`'s order: two
+    evaluations with the same base seed give their trials the same seeds, hence the same initial conditions."""
+    by_seed = {t["seed"]: t for t in second["trials"]}
+    return [(t, by_seed[t["seed"]]) for t in first["trials"] if t["seed"] in by_seed]
+
+
 def paired_by_trial(first: Mapping[str, Any], second: Mapping[str, Any]) -> dict[str, Any] | None:
-    """`second` minus `first` in minimum distance, trial by trial: two evaluations with the same base seed
-    give their trials the same seeds, hence the same initial conditions. Returns {"n", "mean", "se",
-    "closer": trials where `second` came closer, "same": trials within 0.01 mm of each other}, or None when
-    no trial pairs."""
-    by_seed = {t["seed"]: t["min_distance_mm"] for t in first["trials"]}
-    d = np.array(
-        [t["min_distance_mm"] - by_seed[t["seed"]] for t in second["trials"] if t["seed"] in by_seed]
-    )
+    """`second` minus `first` in minimum distance, trial by trial (`paired_trials`). Returns {"n", "mean",
+    "se", "closer": trials where `second` came closer, "same": trials within 0.01 mm of each other}, or None
+    when no trial pairs."""
+    d = np.array([b["min_distance_mm"] - a["min_distance_mm"] for a, b in paired_trials(first, second)])
     if d.size == 0:
         return None
     return {

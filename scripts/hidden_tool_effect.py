@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_tairnn.trial_stats import format_paired, paired_by_trial
+from lerobot_tairnn.trial_stats import format_paired, paired_by_trial, paired_trials
 
 IMAGE_SIZE = 64  # attention points are fractions of the image; the policies see 64x64 frames
 DIVERGENCE_STEPS = (1, 10, 30)
@@ -36,19 +36,9 @@ def load_table(run_dir: Path) -> dict:
     return json.loads(path.read_text())
 
 
-def hidden_from_step(table: dict) -> int | None:
-    return table.get("hide_tool_from_step")
-
-
-def trial_pairs(in_view: dict, hidden: dict) -> list[tuple[dict, dict]]:
-    """The trials of both runs with the same seed, in the in-view run's order."""
-    by_seed = {t["seed"]: t for t in hidden["trials"]}
-    return [(t, by_seed[t["seed"]]) for t in in_view["trials"] if t["seed"] in by_seed]
-
-
 def tool_effect(in_view: dict, hidden: dict) -> dict:
     """The figures of one pair of runs (see the module docstring)."""
-    pairs = trial_pairs(in_view, hidden)
+    pairs = paired_trials(in_view, hidden)
     if not pairs:
         raise ValueError("the two runs share no trial seed: evaluate both with the same --seed")
     shifts = []
@@ -108,12 +98,12 @@ def main(argv: list[str] | None = None) -> None:
     print("|---|---|---|---|---|---|---|")
     for seen_dir, unseen_dir in zip(args.runs[::2], args.runs[1::2], strict=True):
         seen, unseen = load_table(seen_dir), load_table(unseen_dir)
-        if hidden_from_step(seen) is not None:
+        if seen.get("hide_tool_from_step") is not None:
             parser.error(f"{seen_dir} was evaluated with the tool hidden: put the in-view run first")
-        if hidden_from_step(unseen) != 0:
+        if unseen.get("hide_tool_from_step") != 0:
             parser.error(
                 f"{unseen_dir} was not evaluated with the tool hidden from step 0 "
-                f"(hide_tool_from_step: {hidden_from_step(unseen)}), so its first frames show the tool"
+                f"(hide_tool_from_step: {unseen.get('hide_tool_from_step')}), so its first frames show the tool"
             )
         for key in ("checkpoint", "distractors"):
             if seen.get(key) != unseen.get(key):

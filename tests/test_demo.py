@@ -126,18 +126,27 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
     assert checkpoint.stat().st_mtime == mtime
 
 
-@pytest.mark.parametrize(
-    "recorded_scene", ["installed", "other", "other constants", "other code", "other recorder", "unknown"]
-)
-def test_a_finished_dataset_is_reused_only_when_recorded_on_the_installed_scene(tmp_path, recorded_scene):
-    root = tmp_path / "data"
-    (root / "meta").mkdir(parents=True)
-    (root / "meta" / "info.json").write_text(json.dumps({"total_episodes": 2}))
-    installed = {
+def installed_hashes() -> dict[str, str]:
+    return {
         "scene_sha256": scene_sha256(),
         "constants_sha256": constants_sha256(),
         "code_sha256": code_sha256(),
     }
+
+
+def fake_recording(root: Path, env: dict, recorder: str | None = None) -> Path:
+    """A finished 2-episode dataset's info.json and camera_info.json, with these env settings and hashes."""
+    (root / "meta").mkdir(parents=True)
+    (root / "meta" / "info.json").write_text(json.dumps({"total_episodes": 2}))
+    write_camera_info(root, {"env": env, "recording": {"recorder_sha256": recorder or recorder_sha256()}})
+    return root
+
+
+@pytest.mark.parametrize(
+    "recorded_scene", ["installed", "other", "other constants", "other code", "other recorder", "unknown"]
+)
+def test_a_finished_dataset_is_reused_only_when_recorded_on_the_installed_scene(tmp_path, recorded_scene):
+    installed = installed_hashes()
     env = {
         "installed": installed,
         "other": {**installed, "scene_sha256": "0" * 64},
@@ -145,11 +154,8 @@ def test_a_finished_dataset_is_reused_only_when_recorded_on_the_installed_scene(
         "other code": {**installed, "code_sha256": "0" * 64},
         "unknown": {},
     }
-    recorder = "0" * 64 if recorded_scene == "other recorder" else recorder_sha256()
-    write_camera_info(
-        root,
-        {"env": env.get(recorded_scene, installed), "recording": {"recorder_sha256": recorder}},
-    )
+    recorder = "0" * 64 if recorded_scene == "other recorder" else None
+    root = fake_recording(tmp_path / "data", env.get(recorded_scene, installed), recorder)
     if recorded_scene == "other":
         with pytest.raises(RuntimeError, match="another version of the forceps scene.*--force"):
             record_dataset(root, 2)
@@ -170,18 +176,7 @@ def test_a_finished_dataset_is_reused_only_when_recorded_on_the_installed_scene(
 def test_a_dataset_is_reused_only_with_the_initial_areas_it_was_recorded_with(tmp_path, monkeypatch):
     from lerobot_tairnn import demo
 
-    root = tmp_path / "data"
-    (root / "meta").mkdir(parents=True)
-    (root / "meta" / "info.json").write_text(json.dumps({"total_episodes": 2}))
-    hashes = {
-        "scene_sha256": scene_sha256(),
-        "constants_sha256": constants_sha256(),
-        "code_sha256": code_sha256(),
-    }
-    write_camera_info(
-        root,
-        {"env": {**hashes, "initial_areas": "cycle"}, "recording": {"recorder_sha256": recorder_sha256()}},
-    )
+    root = fake_recording(tmp_path / "data", {**installed_hashes(), "initial_areas": "cycle"})
     assert record_dataset(root, 2, initial_areas="cycle") == "reused"
     commands = []
     monkeypatch.setattr(demo, "run_command", commands.append)
