@@ -94,7 +94,12 @@ def run_command(cmd: Sequence[str]) -> None:
 
 class StageTimer:
     """Wall time and status of each stage, kept in `<out>/stages.json` so a reused stage still reports the
-    time it took when it ran."""
+    time it took when it ran.
+
+    A stage returns "ran" (it did all its work), "reused" (none), or "completed" (it added what an earlier
+    invocation had left undone: more episodes, an evaluation asked for since). A completed stage's time is
+    added to the time recorded for it, so the report's total stays the time the pipeline took to make what
+    the output folder holds."""
 
     def __init__(self, output_dir: Path):
         self.path = output_dir / STAGES_FILE
@@ -102,13 +107,20 @@ class StageTimer:
         self.ran: dict[str, str] = {}
 
     def run(self, name: str, fn: Callable[[], str]) -> str:
-        """Run stage `fn` (returns "ran" or "reused") and record its wall time when it ran."""
+        """Run stage `fn` (returns "ran", "reused" or "completed") and record its wall time when it did work."""
         log.info("==> stage %s", name)
         start = time.perf_counter()
         status = fn()
         wall_s = time.perf_counter() - start
         self.ran[name] = status
-        if status == "ran" or name not in self.stages:
+        earlier = self.stages.get(name)
+        if status == "completed" and earlier is not None:
+            self.stages[name] = {
+                "wall_s": round(earlier.get("wall_s", 0.0) + wall_s, 1),
+                "invocations": earlier.get("invocations", 1) + 1,
+                "finished": dt.datetime.now().isoformat(timespec="seconds"),
+            }
+        elif status != "reused" or earlier is None:
             self.stages[name] = {
                 "wall_s": round(wall_s, 1),
                 "finished": dt.datetime.now().isoformat(timespec="seconds"),
@@ -173,7 +185,7 @@ def record_dataset(
     if root.exists():
         cmd.append("--resume=true")
     run_command(cmd)
-    return "ran"
+    return "completed" if have else "ran"
 
 
 def areas_text(initial_areas: str) -> str:
@@ -210,14 +222,17 @@ def train_and_evaluate(
 ) -> str:
     """Train every job and evaluate the checkpoints, side by side: the evaluations of a model whose training
     has finished start on the cores it freed while the other model still trains (see `run_side_by_side`); an
-    evaluation of a checkpoint no job trains starts at once. "ran" or "reused"."""
+    evaluation of a checkpoint no job trains starts at once. "ran" (every job ran), "reused" (none) or
+    "completed" (some: a rerun that adds evaluations to finished runs)."""
     trained_by = {checkpoint_path(job.train_dir): i for i, job in enumerate(train_jobs)}
     after = {
         len(train_jobs) + i: trained_by[Path(job.checkpoint)]
         for i, job in enumerate(eval_jobs)
         if Path(job.checkpoint) in trained_by
     }
-    status = run_side_by_side([*train_jobs, *eval_jobs], force, after=after)
+    status = set(run_side_by_side([*train_jobs, *eval_jobs], force, after=after))
+    if status == {"ran", "reused"}:
+        return "completed"
     return "ran" if "ran" in status else "reused"
 
 
@@ -364,15 +379,18 @@ def attention_table(tables: dict[str, dict]) -> str:
 
 
 def stage_table(stages: dict[str, dict], ran: dict[str, str]) -> str:
-    """This invocation's stages (run or reused) with the wall time each took when it ran. Entries in
-    stages.json from stages this version no longer has (an older version's per-evaluation stages, say) are
-    left out, so the total is the time this pipeline takes."""
+    """This invocation's stages (run, reused or completed) with the wall time each took when it ran, summed
+    over the invocations that did its work (see `StageTimer`). Entries in stages.json from stages this version
+    no longer has (an older version's per-evaluation stages, say) are left out, so the total is the time this
+    pipeline takes."""
     lines = ["| Stage | This invocation | Wall time when it ran [s] |", "|---|---|---|"]
     total = 0.0
     for name, status in ran.items():
-        wall_s = stages.get(name, {}).get("wall_s", 0.0)
+        stage = stages.get(name, {})
+        wall_s = stage.get("wall_s", 0.0)
         total += wall_s
-        lines.append(f"| {name} | {status} | {wall_s:.1f} |")
+        parts = stage.get("invocations", 1)
+        lines.append(f"| {name} | {status} | {wall_s:.1f}{f' ({parts} invocations)' if parts > 1 else ''} |")
     lines.append(f"| **total** | | **{total:.1f}** ({total / 60:.1f} min) |")
     return "\n".join(lines)
 
@@ -720,9 +738,7 @@ def run_demo(
         )
         for level in levels
     ]
-    evaluated = ", ".join(levels)
     if hide_tool_from_step is not None:
-        evaluated += f", paper with the tool hidden from step {hide_tool_from_step}"
         eval_jobs += [
             EvalJob(
                 checkpoint_path(output_dir / "train" / model),
@@ -738,8 +754,9 @@ def run_demo(
             )
             for model, query_position in HIDDEN_TOOL_RUNS
         ]
+    # One name whatever is evaluated, so a rerun that adds evaluations adds its time to this stage's.
     timer.run(
-        f"train {' + '.join(MODELS)}, eval ({evaluated})",
+        f"train {' + '.join(MODELS)}, evaluate",
         lambda: train_and_evaluate(jobs, eval_jobs, force),
     )
     timer.run("figures", lambda: draw_figures(output_dir, force))

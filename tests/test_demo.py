@@ -3,6 +3,7 @@ report; then a rerun reuses every stage."""
 
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 from gym_forceps.hashes import code_sha256, constants_sha256, scene_sha256
@@ -186,7 +187,7 @@ def test_a_dataset_is_reused_only_with_the_initial_areas_it_was_recorded_with(tm
         ):
             record_dataset(root, episodes)
     assert commands == [] and (root / "meta" / "info.json").is_file()
-    assert record_dataset(root, 3, initial_areas="cycle") == "ran"  # completed with the same areas
+    assert record_dataset(root, 3, initial_areas="cycle") == "completed"  # with the same areas
     assert "--resume=true" in commands[-1] and "--env.initial_areas=cycle" in commands[-1]
     record_dataset(tmp_path / "default", 2)
     assert not any("initial_areas" in arg for arg in commands[-1])  # the recorder's own default
@@ -205,6 +206,34 @@ def test_the_stage_table_counts_only_the_stages_of_this_invocation():
     assert "eval sarnn (paper)" not in table
     assert "| record | reused | 60.0 |" in table
     assert "**150.0** (2.5 min)" in table
+
+
+def test_a_completed_stage_adds_its_time_to_the_time_it_took_before(tmp_path, monkeypatch):
+    from lerobot_tairnn import demo
+
+    clock = iter([0.0, 600.0, 1000.0, 1030.0, 2000.0, 2001.0, 3000.0, 3200.0])
+    monkeypatch.setattr(demo, "time", SimpleNamespace(perf_counter=lambda: next(clock)))
+    demo.StageTimer(tmp_path).run("train + eval", lambda: "ran")  # 600 s
+    demo.StageTimer(tmp_path).run("train + eval", lambda: "completed")  # an evaluation added: 30 s
+    timer = demo.StageTimer(tmp_path)
+    timer.run("train + eval", lambda: "reused")  # 1 s, which is not the stage's time
+    assert "| train + eval | reused | 630.0 (2 invocations) |" in stage_table(timer.stages, timer.ran)
+    timer = demo.StageTimer(tmp_path)
+    timer.run("train + eval", lambda: "ran")  # redone from scratch (--force): 200 s
+    assert "| train + eval | ran | 200.0 |" in stage_table(timer.stages, timer.ran)
+
+
+def test_train_and_evaluate_says_completed_when_it_added_to_finished_runs(monkeypatch):
+    from lerobot_tairnn import demo
+
+    for status, expected in (
+        (["ran", "ran"], "ran"),
+        (["reused", "reused"], "reused"),
+        (["reused", "ran"], "completed"),
+        ([], "reused"),
+    ):
+        monkeypatch.setattr(demo, "run_side_by_side", lambda jobs, force, after, s=status: s)
+        assert demo.train_and_evaluate([], [], False) == expected
 
 
 def _table(level: str, distances: list[float]) -> dict:
