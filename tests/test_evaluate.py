@@ -622,3 +622,27 @@ def test_hidden_tool_effect_measures_the_first_steps_point_shift_and_the_rollout
     with pytest.raises(SystemExit):
         effect.main([seen, other])
     assert "differ in checkpoint" in capsys.readouterr().err
+
+
+def test_open_loop_tool_effect_splits_the_change_along_and_across_the_demonstrated_motion(load_script):
+    import torch
+
+    script = load_script("open_loop_tool_effect")
+    # one episode, two steps: the demonstration moves 1 mm along x, then stands still
+    state = torch.zeros(1, 2, 7)
+    action = torch.zeros(1, 2, 7)
+    action[0, 0, 0] = 0.001
+    episodes = {"observation.state": state, "action": action}
+    in_view = (action[..., :3].numpy(), np.zeros((1, 2, 1, 2)))
+    # hidden: 0.5 mm less far along x and 0.3 mm aside at the first step, 0.4 mm up at the still one; the point
+    # moves (3, 4) px at both
+    hidden_positions = np.array([[[0.0005, 0.0003, 0.0], [0.0, 0.0, 0.0004]]])
+    hidden = (hidden_positions, np.full((1, 2, 1, 2), [3 / 64, 4 / 64]))
+    e = script.effect(in_view, hidden, episodes, slice(0, 2))
+    assert e["error_in_view_mm"] == pytest.approx(0.0, abs=1e-6)
+    assert e["error_hidden_mm"] == pytest.approx((np.hypot(0.5, 0.3) + 0.4) / 2, abs=1e-4)
+    assert e["change_mm"] == pytest.approx(e["error_hidden_mm"], abs=1e-6)
+    # along and across count the moving step only
+    assert e["along_mm"] == pytest.approx(-0.5, abs=1e-4) and e["less_progress"] == 1.0
+    assert e["across_mm"] == pytest.approx(0.3, abs=1e-4)
+    assert e["point_shift_px"] == pytest.approx(5.0)

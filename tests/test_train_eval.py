@@ -260,3 +260,46 @@ def test_a_constant_query_position_makes_tairnns_attention_blind_to_the_tool(tra
     info = json.loads((tmp_path / "run_info.json").read_text())
     assert info["policy_overrides"] == {"query_position": "constant"}
     assert len(json.loads((tmp_path / "table1.json").read_text())["trials"]) == 5
+
+
+@pytest.fixture(scope="module")
+def small_dataset_tool_hidden(small_dataset, tmp_path_factory):
+    """The small dataset recorded again with the tool left out of every frame: the same states and actions."""
+    from lerobot_tairnn.record import main
+
+    repo_id, _ = small_dataset
+    root = tmp_path_factory.mktemp("datasets") / "small-tool-hidden"
+    main(
+        [
+            f"--dataset.repo_id={repo_id}",
+            f"--dataset.root={root}",
+            "--dataset.num_episodes=3",
+            "--seed=7",
+            "--env.hide_tool_from_step=0",
+        ]
+    )
+    return root
+
+
+def test_open_loop_tool_effect_runs_a_checkpoint_along_both_recordings(
+    trained, small_dataset, small_dataset_tool_hidden, load_script, capsys
+):
+    script = load_script("open_loop_tool_effect")
+    name, out, _ = trained
+    repo_id, root = small_dataset
+    checkpoint = str(out / "checkpoints" / "last" / "pretrained_model")
+    pair = ["--in_view", str(root), "--hidden", str(small_dataset_tool_hidden), f"--repo_id={repo_id}"]
+    capsys.readouterr()
+    script.main([checkpoint, *pair, "--steps=12"])
+    rows = [
+        line.split(" | ")
+        for line in capsys.readouterr().out.splitlines()
+        if line.startswith(f"| {checkpoint}")
+    ]
+    assert [row[1] for row in rows] == ["0-11", "0-9", "10-11"]
+    error_in_view, error_hidden, change = (float(v) for v in rows[0][2:5])
+    assert error_in_view > 0 and error_hidden > 0
+    # the tool's pixels reach the action even after four training steps, and move the attention points
+    assert 0 < change < 50 and float(rows[0][-1].rstrip(" |")) > 0
+    with pytest.raises(SystemExit, match="not recorded with --env.hide_tool_from_step=0"):
+        script.main([checkpoint, "--in_view", str(root), "--hidden", str(root), f"--repo_id={repo_id}"])
