@@ -10,8 +10,11 @@ batch): once on the frames in view, once on the frames without the tool, the sta
 Per model this prints, over the first `--steps` control steps (the approach takes 28-37):
 
 - how far the predicted next tool-tip position is from the demonstrated one, in view and hidden (mm);
+- how far the demonstration moves in a step, and how far along that motion the prediction goes (its
+  progress), in view and hidden (mm);
 - the change hidden minus in view of the predicted position (mm): its size, its part along the demonstrated
-  motion of that step (negative: less progress towards where the demonstration went) and across it;
+  motion of that step (negative: less progress towards where the demonstration went; in how many steps) and
+  across it;
 - how far the attention points move (pixels of the 64x64 frame, mean over the k points);
 - those by stretch of steps, to show whether the change grows as the recurrent state carries the frames
   without the tool.
@@ -107,6 +110,14 @@ def rollout(policy_path: str, episodes: dict[str, torch.Tensor]) -> tuple[np.nda
     return np.stack(positions, axis=1), np.stack(points, axis=1)
 
 
+def run_label(path: str) -> str:
+    """The training run's folder for `<run>/checkpoints/<step>/pretrained_model`, else the path as given."""
+    parts = Path(path).parts
+    if len(parts) >= 4 and parts[-1] == "pretrained_model" and parts[-3] == "checkpoints":
+        return parts[-4]
+    return path
+
+
 def effect(view: tuple, hidden: tuple, episodes: dict[str, torch.Tensor], steps: slice) -> dict[str, float]:
     """The figures of the module docstring over the control steps `steps`, in mm and pixels."""
     state = episodes["observation.state"][:, steps, :3].numpy() * 1000
@@ -119,13 +130,20 @@ def effect(view: tuple, hidden: tuple, episodes: dict[str, torch.Tensor], steps:
     direction = motion / np.maximum(length, 1e-9)
     along = (change * direction).sum(-1)
     across = np.linalg.norm(change - along[..., None] * direction, axis=-1)
+
+    def moving_mean(values: np.ndarray) -> float:
+        return float(values[moving].mean()) if moving.any() else float("nan")
+
     return {
         "error_in_view_mm": float(np.linalg.norm(view_mm - target, axis=-1).mean()),
         "error_hidden_mm": float(np.linalg.norm(hidden_mm - target, axis=-1).mean()),
+        "demonstrated_step_mm": moving_mean(length[..., 0]),
+        "progress_in_view_mm": moving_mean(((view_mm - state) * direction).sum(-1)),
+        "progress_hidden_mm": moving_mean(((hidden_mm - state) * direction).sum(-1)),
         "change_mm": float(np.linalg.norm(change, axis=-1).mean()),
-        "along_mm": float(along[moving].mean()) if moving.any() else float("nan"),
-        "less_progress": float((along[moving] < 0).mean()) if moving.any() else float("nan"),
-        "across_mm": float(across[moving].mean()) if moving.any() else float("nan"),
+        "along_mm": moving_mean(along),
+        "less_progress": moving_mean(along < 0),
+        "across_mm": moving_mean(across),
         "point_shift_px": float(
             (np.linalg.norm(hidden[1][:, steps] - view[1][:, steps], axis=-1) * IMAGE_SIZE).mean()
         ),
@@ -155,11 +173,10 @@ def main(argv: list[str] | None = None) -> None:
     print(
         f"{n} demonstrations, steps 0-{args.steps - 1}; hidden minus in view, means over episodes and steps"
     )
-    header = (
-        "| Checkpoint | Steps | Error in view [mm] | Error hidden [mm] | Change [mm] | Along the demonstration "
-        "[mm] (less progress) | Across [mm] | Point shift [px] |"
+    print(
+        "| Run | Steps | Error in view / hidden [mm] | Demonstrated step [mm] | Progress in view / hidden [mm] "
+        "| Change [mm] | Along (less progress) / across [mm] | Point shift [px] |"
     )
-    print(header)
     print("|---" * 8 + "|")
     for path in args.checkpoints:
         view = rollout(path, view_episodes)
@@ -168,9 +185,10 @@ def main(argv: list[str] | None = None) -> None:
         for first, end in stretches:
             e = effect(view, hidden, view_episodes, slice(first, end))
             print(
-                f"| {path} | {first}-{end - 1} | {e['error_in_view_mm']:.2f} | {e['error_hidden_mm']:.2f} | "
-                f"{e['change_mm']:.2f} | {e['along_mm']:+.2f} ({e['less_progress']:.0%}) | {e['across_mm']:.2f} | "
-                f"{e['point_shift_px']:.2f} |"
+                f"| {run_label(path)} | {first}-{end - 1} | {e['error_in_view_mm']:.2f} / "
+                f"{e['error_hidden_mm']:.2f} | {e['demonstrated_step_mm']:.2f} | {e['progress_in_view_mm']:.2f} / "
+                f"{e['progress_hidden_mm']:.2f} | {e['change_mm']:.2f} | {e['along_mm']:+.2f} "
+                f"({e['less_progress']:.0%}) / {e['across_mm']:.2f} | {e['point_shift_px']:.2f} |"
             )
 
 

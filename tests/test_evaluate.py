@@ -642,6 +642,9 @@ def test_open_loop_tool_effect_splits_the_change_along_and_across_the_demonstrat
     assert e["error_in_view_mm"] == pytest.approx(0.0, abs=1e-6)
     assert e["error_hidden_mm"] == pytest.approx((np.hypot(0.5, 0.3) + 0.4) / 2, abs=1e-4)
     assert e["change_mm"] == pytest.approx(e["error_hidden_mm"], abs=1e-6)
+    assert e["demonstrated_step_mm"] == pytest.approx(1.0, abs=1e-4)
+    assert e["progress_in_view_mm"] == pytest.approx(1.0, abs=1e-4)
+    assert e["progress_hidden_mm"] == pytest.approx(0.5, abs=1e-4)
     # along and across count the moving step only
     assert e["along_mm"] == pytest.approx(-0.5, abs=1e-4) and e["less_progress"] == 1.0
     assert e["across_mm"] == pytest.approx(0.3, abs=1e-4)

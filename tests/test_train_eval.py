@@ -294,10 +294,11 @@ def test_open_loop_tool_effect_runs_a_checkpoint_along_both_recordings(
     rows = [
         line.split(" | ")
         for line in capsys.readouterr().out.splitlines()
-        if line.startswith(f"| {checkpoint}")
+        if line.startswith("| train |")  # the run's folder names the checkpoint
     ]
     assert [row[1] for row in rows] == ["0-11", "0-9", "10-11"]
-    error_in_view, error_hidden, change = (float(v) for v in rows[0][2:5])
+    error_in_view, error_hidden = (float(v) for v in rows[0][2].split(" / "))
+    change = float(rows[0][5])
     assert error_in_view > 0 and error_hidden > 0
     # the tool's pixels reach the action even after four training steps, and move the attention points
     assert 0 < change < 50 and float(rows[0][-1].rstrip(" |")) > 0
