@@ -6,7 +6,8 @@ script takes the second away. The recorder is deterministic and its expert acts 
 recordings with the same seed, one made with `--env.hide_tool_from_step=0`, hold the same states and actions and
 differ only in the tool's pixels (checked). Each checkpoint runs along every demonstration twice, from the
 episode start with a zero recurrent state, as at evaluation (`select_action`, the episodes as the rows of one
-batch): once on the frames in view, once on the frames without the tool, the states being the recorded ones.
+batch): once on the frames in view, once on the frames without the tool (as LeRobot decodes them from the
+recordings' video), the states being the recorded ones.
 Per model this prints, over the first `--steps` control steps (the approach takes 28-37):
 
 - how far the predicted next tool-tip position is from the demonstrated one, in view and hidden (mm);
@@ -103,7 +104,8 @@ def rollout(policy_path: str, episodes: dict[str, torch.Tensor]) -> tuple[np.nda
                 "observation.state": episodes["observation.state"][:, t],
             }
         )
-        with torch.inference_mode():
+        # under autocast for a checkpoint trained with it, as lerobot-eval and lerobot-tairnn-eval run it
+        with torch.inference_mode(), torch.autocast(device_type="cpu", enabled=bool(cfg.use_amp)):
             action = postprocessor(policy.select_action(batch))
         positions.append(action[:, :3].float().numpy())
         points.append(policy.last_attention["points"].float().numpy())
