@@ -106,6 +106,18 @@ class StageTimer:
         self.stages: dict[str, dict] = json.loads(self.path.read_text()) if self.path.is_file() else {}
         self.ran: dict[str, str] = {}
 
+    def adopt(self, name: str, was_named: Callable[[str], bool]) -> None:
+        """Give stage `name`, when it has no entry yet, the summed times of the entries an earlier version
+        recorded for the same work under other names (`was_named(old_name)`)."""
+        old = [entry for key, entry in self.stages.items() if key != name and was_named(key)]
+        if name in self.stages or not old:
+            return
+        self.stages[name] = {
+            "wall_s": round(sum(entry.get("wall_s", 0.0) for entry in old), 1),
+            "invocations": sum(entry.get("invocations", 1) for entry in old),
+            "finished": max(entry.get("finished", "") for entry in old),
+        }
+
     def run(self, name: str, fn: Callable[[], str]) -> str:
         """Run stage `fn` (returns "ran", "reused" or "completed") and record its wall time when it did work."""
         log.info("==> stage %s", name)
@@ -754,9 +766,12 @@ def run_demo(
             )
             for model, query_position in HIDDEN_TOOL_RUNS
         ]
-    # One name whatever is evaluated, so a rerun that adds evaluations adds its time to this stage's.
+    # One name whatever is evaluated, so a rerun that adds evaluations adds its time to this stage's; before
+    # 2026-12-24 the name listed the evaluations, one entry per set of them.
+    stage = f"train {' + '.join(MODELS)}, evaluate"
+    timer.adopt(stage, lambda old: old.startswith(f"train {' + '.join(MODELS)}, eval ("))
     timer.run(
-        f"train {' + '.join(MODELS)}, evaluate",
+        stage,
         lambda: train_and_evaluate(jobs, eval_jobs, force),
     )
     timer.run("figures", lambda: draw_figures(output_dir, force))

@@ -223,6 +223,33 @@ def test_a_completed_stage_adds_its_time_to_the_time_it_took_before(tmp_path, mo
     assert "| train + eval | ran | 200.0 |" in stage_table(timer.stages, timer.ran)
 
 
+def test_the_training_stage_keeps_the_time_an_earlier_version_recorded_under_its_old_names(tmp_path):
+    from lerobot_tairnn import demo
+
+    (tmp_path / "stages.json").write_text(
+        json.dumps(
+            {
+                "train sarnn + tairnn, eval (paper, none, strong)": {"wall_s": 1500.0, "finished": "a"},
+                "train sarnn + tairnn, eval (paper, none, strong, paper with the tool hidden from step 0)": {
+                    "wall_s": 90.0,
+                    "finished": "b",
+                },
+                "figures": {"wall_s": 7.0},
+            }
+        )
+    )
+    timer = demo.StageTimer(tmp_path)
+    name = "train sarnn + tairnn, evaluate"
+    timer.adopt(name, lambda old: old.startswith("train sarnn + tairnn, eval ("))
+    assert timer.stages[name] == {"wall_s": 1590.0, "invocations": 2, "finished": "b"}
+    timer.run(name, lambda: "reused")
+    assert "| train sarnn + tairnn, evaluate | reused | 1590.0 (2 invocations) |" in stage_table(
+        timer.stages, timer.ran
+    )
+    timer.adopt(name, lambda old: old == "figures")  # an entry of its own is kept
+    assert timer.stages[name]["wall_s"] == 1590.0
+
+
 def test_train_and_evaluate_says_completed_when_it_added_to_finished_runs(monkeypatch):
     from lerobot_tairnn import demo
 
