@@ -285,7 +285,7 @@ def test_open_loop_tool_effect_runs_a_checkpoint_along_both_recordings(
     trained, small_dataset, small_dataset_tool_hidden, load_script, capsys
 ):
     script = load_script("open_loop_tool_effect")
-    name, out, _ = trained
+    _, out, _ = trained
     repo_id, root = small_dataset
     checkpoint = str(out / "checkpoints" / "last" / "pretrained_model")
     pair = ["--in_view", str(root), "--hidden", str(small_dataset_tool_hidden), f"--repo_id={repo_id}"]
