@@ -157,14 +157,17 @@ def explained_variance(target: np.ndarray, regressor: np.ndarray) -> float:
     return float(max(0.0, 1.0 - residual / total)) if total > 1e-12 else 0.0
 
 
-def attention_follows(trials: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
+def attention_follows(
+    trials: Sequence[Mapping[str, Any]], steps: slice = slice(None)
+) -> dict[str, Any] | None:
     """What each attention point follows, as shares of the variance of its position (R^2 of an affine fit).
 
     sphere_r2: at the first step, across trials, explained by the sphere's image position; the tool has not
     moved yet and its start does not depend on where the sphere is, so only a point that finds the sphere
     scores. A policy can only steer to the sphere through such a point.
     tool_r2: the point's motion within trials (each trial's mean removed), explained by the tool tip's; the
-    sphere does not move during the approach, so it cannot explain that motion.
+    sphere does not move during the approach, so it cannot explain that motion. `steps` limits it to those
+    control steps (the whole rollout by default).
 
     Returns {"sphere_r2": [k], "tool_r2": [k], "sphere_points": n, "tool_points": m, "threshold": FOLLOWS_R2},
     None when fewer than two trials hold attention points and image positions.
@@ -184,7 +187,8 @@ def attention_follows(trials: Sequence[Mapping[str, Any]]) -> dict[str, Any] | N
     for t in usable:
         points = np.asarray(t["attention_points"], dtype=float)
         tool = np.asarray(t["tool_tip_image_xy"], dtype=float)[: len(points)]
-        moves.append(points[: len(tool)] - points[: len(tool)].mean(axis=0))
+        points, tool = points[: len(tool)][steps], tool[steps]
+        moves.append(points - points.mean(axis=0))
         tool_moves.append(tool - tool.mean(axis=0))
     moves, tool_moves = np.concatenate(moves), np.concatenate(tool_moves)
     k = first_points.shape[1]

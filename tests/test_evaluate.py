@@ -649,3 +649,35 @@ def test_open_loop_tool_effect_splits_the_change_along_and_across_the_demonstrat
     assert e["along_mm"] == pytest.approx(-0.5, abs=1e-4) and e["less_progress"] == 1.0
     assert e["across_mm"] == pytest.approx(0.3, abs=1e-4)
     assert e["point_shift_px"] == pytest.approx(5.0)
+
+
+def test_attention_tool_window_fits_the_points_to_the_tool_over_the_chosen_steps(
+    load_script, tmp_path, capsys
+):
+    script = load_script("attention_tool_window")
+    rng = np.random.default_rng(0)
+
+    def trial(seed):
+        tool = rng.uniform(0.2, 0.8, size=(30, 2))
+        # point 0 follows the tool over steps 10-19 only, point 1 never does
+        follower = np.where(np.arange(30)[:, None] // 10 == 1, 0.5 * tool + 0.1, rng.uniform(size=(30, 2)))
+        points = np.stack([follower, rng.uniform(size=(30, 2))], axis=1)
+        return {
+            "seed": seed,
+            "attention_points": points.tolist(),
+            "sphere_image_xy": [0.5, 0.5],
+            "tool_tip_image_xy": tool.tolist(),
+        }
+
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "table1.json").write_text(
+        json.dumps({"model": "tairnn", "trials": [trial(s) for s in range(3)]})
+    )
+    script.main([str(tmp_path / "run"), "--steps", "10", "20"])
+    row = capsys.readouterr().out.splitlines()[-1].split(" | ")
+    r2 = [float(v) for v in row[2].split(", ")]
+    assert r2[0] == pytest.approx(1.0) and r2[1] < 0.5 and row[3] == "1 |"
+    script.main([str(tmp_path / "run")])  # over the whole rollout the follower is mostly noise
+    assert float(capsys.readouterr().out.splitlines()[-1].split(" | ")[2].split(", ")[0]) < 0.5
+    with pytest.raises(SystemExit):
+        script.main([str(tmp_path / "run"), "--steps", "20", "20"])
