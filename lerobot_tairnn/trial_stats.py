@@ -10,7 +10,9 @@ Conventions:
 - SD is the sample standard deviation (ddof=1), as the paper reports for n=3; it is 0 for a single trial.
 """
 
+import json
 from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -146,6 +148,15 @@ def attention_spread(trials: Sequence[Mapping[str, Any]]) -> dict[str, Any] | No
 # A point "follows" the sphere or the tool when a linear map of that object's image position explains at
 # least this share of the variance of the point's position.
 FOLLOWS_R2 = 0.5
+
+
+def load_evaluation(eval_dir: str | Path) -> dict[str, Any]:
+    """The `table1.json` dict of a lerobot-tairnn-eval output folder, for the scripts that read them: stops with
+    a message naming the folder when it holds none."""
+    path = Path(eval_dir) / "table1.json"
+    if not path.is_file():
+        raise SystemExit(f"{eval_dir} holds no table1.json: give folders lerobot-tairnn-eval wrote.")
+    return json.loads(path.read_text())
 
 
 def explained_variance(target: np.ndarray, regressor: np.ndarray) -> float:

@@ -10,10 +10,9 @@ report's threshold.
 """
 
 import argparse
-import json
 from pathlib import Path
 
-from lerobot_tairnn.trial_stats import FOLLOWS_R2, attention_follows
+from lerobot_tairnn.trial_stats import FOLLOWS_R2, attention_follows, load_evaluation
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -31,13 +30,10 @@ def main(argv: list[str] | None = None) -> None:
     print(f"| Run | Model | R² per point | Points with R² >= {FOLLOWS_R2} |")
     print("|---|---|---|---|")
     for run in args.runs:
-        path = run / "table1.json"
-        if not path.is_file():
-            raise SystemExit(f"{path} not found: pass lerobot-tairnn-eval output folders")
-        table = json.loads(path.read_text())
+        table = load_evaluation(run)
         follows = attention_follows(table["trials"], slice(first, end))
         if follows is None:
-            raise SystemExit(f"{path}: fewer than two trials hold attention points and image positions")
+            raise SystemExit(f"{run}: fewer than two trials hold attention points and image positions")
         r2 = ", ".join(f"{v:.2f}" for v in follows["tool_r2"])
         print(f"| {run} | {table.get('model', '?').upper()} | {r2} | {follows['tool_points']} |")
 

@@ -15,12 +15,11 @@ policy that rests at about that step whether or not it has arrived keeps time ra
 """
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 
-from lerobot_tairnn.trial_stats import AREAS
+from lerobot_tairnn.trial_stats import AREAS, load_evaluation
 
 REST_SPEED_MM = 0.6  # per control step; the demonstrations' approach moves 1-6 mm a step
 REST_AFTER_STEPS = 12  # the start of a rollout can be slow too
@@ -71,10 +70,7 @@ def main() -> None:
     )
     parser.add_argument("eval_dirs", nargs="+", type=Path, help="folders holding a table1.json")
     for eval_dir in parser.parse_args().eval_dirs:
-        path = eval_dir / "table1.json"
-        if not path.is_file():
-            raise SystemExit(f"{eval_dir}: no table1.json; give folders lerobot-tairnn-eval wrote")
-        table = json.loads(path.read_text())
+        table = load_evaluation(eval_dir)
         print(f"{eval_dir} ({table.get('model')}, {table.get('distractors')})")
         print(
             "| Area | n | Min. distance | Offset x / y / z at the minimum | Mean abs. offset | Out of view by then "

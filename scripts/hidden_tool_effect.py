@@ -18,22 +18,14 @@ frames without it). Per pair of runs this prints:
 """
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 
-from lerobot_tairnn.trial_stats import format_paired, paired_by_trial, paired_trials
+from lerobot_tairnn.trial_stats import format_paired, load_evaluation, paired_by_trial, paired_trials
 
 IMAGE_SIZE = 64  # attention points are fractions of the image; the policies see 64x64 frames
 DIVERGENCE_STEPS = (1, 10, 30)
-
-
-def load_table(run_dir: Path) -> dict:
-    path = Path(run_dir) / "table1.json"
-    if not path.is_file():
-        raise SystemExit(f"{path} not found: pass lerobot-tairnn-eval output folders")
-    return json.loads(path.read_text())
 
 
 def tool_effect(in_view: dict, hidden: dict) -> dict:
@@ -97,7 +89,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     print("|---|---|---|---|---|---|---|")
     for seen_dir, unseen_dir in zip(args.runs[::2], args.runs[1::2], strict=True):
-        seen, unseen = load_table(seen_dir), load_table(unseen_dir)
+        seen, unseen = load_evaluation(seen_dir), load_evaluation(unseen_dir)
         if seen.get("hide_tool_from_step") is not None:
             parser.error(f"{seen_dir} was evaluated with the tool hidden: put the in-view run first")
         if unseen.get("hide_tool_from_step") != 0:

@@ -38,6 +38,7 @@ import torch
 
 from lerobot_tairnn.camera_info import read_camera_info
 from lerobot_tairnn.evaluate import load_policy
+from lerobot_tairnn.record import stored_env_setting
 
 IMAGE_SIZE = 64  # attention points are fractions of the image; the policies see 64x64 frames
 STRETCHES = ((0, 10), (10, 20), (20, 40))  # control steps, half-open
@@ -52,18 +53,18 @@ def check_pair(in_view_root: Path, hidden_root: Path) -> None:
         if info is None:
             raise SystemExit(f"{name} {root}: no meta/camera_info.json; pass lerobot-tairnn-record datasets")
         infos[name] = info
-    view_env, hidden_env = infos["--in_view"]["env"], infos["--hidden"]["env"]
-    if view_env.get("hide_tool_from_step") is not None:
+    view, hidden = infos["--in_view"], infos["--hidden"]
+    if stored_env_setting(view, "hide_tool_from_step") is not None:
         raise SystemExit(f"--in_view {in_view_root} was recorded with the tool hidden; pass one in view")
-    if hidden_env.get("hide_tool_from_step") != 0:
+    if stored_env_setting(hidden, "hide_tool_from_step") != 0:
         raise SystemExit(
             f"--hidden {hidden_root} was not recorded with --env.hide_tool_from_step=0 "
-            f"(it has {hidden_env.get('hide_tool_from_step')})"
+            f"(it has {stored_env_setting(hidden, 'hide_tool_from_step')})"
         )
-    keys = (set(view_env) | set(hidden_env)) - {"hide_tool_from_step"}
-    other = sorted(k for k in keys if view_env.get(k) != hidden_env.get(k))
-    view_rec, hidden_rec = infos["--in_view"]["recording"], infos["--hidden"]["recording"]
-    seeds = [[e["seed"] for e in rec["episodes"]] for rec in (view_rec, hidden_rec)]
+    # a setting one recording predates reads as the value recordings had before it
+    keys = (set(view["env"]) | set(hidden["env"])) - {"hide_tool_from_step"}
+    other = sorted(k for k in keys if stored_env_setting(view, k) != stored_env_setting(hidden, k))
+    seeds = [[e["seed"] for e in info["recording"]["episodes"]] for info in (view, hidden)]
     if other or seeds[0] != seeds[1]:
         differs = ", ".join(other) if other else "the episodes' seeds"
         raise SystemExit(

@@ -20,6 +20,7 @@ from lerobot_tairnn.trial_stats import (
     format_difference,
     format_mean_sd,
     format_rate_mean_sd,
+    load_evaluation,
     over_training_seeds,
 )
 
@@ -44,10 +45,7 @@ def training_run(checkpoint: str | None, eval_dir: Path) -> tuple[int | None, in
 
 
 def load_run(eval_dir: Path) -> dict:
-    table_path = eval_dir / "table1.json"
-    if not table_path.is_file():
-        raise SystemExit(f"{eval_dir} holds no table1.json: give folders lerobot-tairnn-eval wrote.")
-    table = json.loads(table_path.read_text())
+    table = load_evaluation(eval_dir)
     seed, demos = training_run(table.get("checkpoint"), eval_dir)
     return {"model": table["model"], "seed": seed, "demos": demos, "table": table}
 
