@@ -21,6 +21,22 @@ def check_hide_tool_from_step(value: int | None, flag: str = "--env.hide_tool_fr
         raise ConfigError(f"{flag} must be a control step >= 0 (or unset: never hide the tool), got {value}")
 
 
+def check_hide_tool_until_step(from_step: int | None, until_step: int | None, prefix: str = "--env.") -> None:
+    """Refuse a `hide_tool_until_step` without a `hide_tool_from_step` before it, naming both flags."""
+    if until_step is None:
+        return
+    if from_step is None:
+        raise ConfigError(
+            f"{prefix}hide_tool_until_step={until_step} needs {prefix}hide_tool_from_step, the step the tool "
+            f"leaves the frames (e.g. {prefix}hide_tool_from_step=10 {prefix}hide_tool_until_step={until_step})"
+        )
+    if until_step <= from_step:
+        raise ConfigError(
+            f"{prefix}hide_tool_until_step={until_step} must come after {prefix}hide_tool_from_step="
+            f"{from_step}: the tool is hidden over the steps from the one up to (not including) the other"
+        )
+
+
 @EnvConfig.register_subclass("forceps")
 @dataclass
 class ForcepsEnvConfig(EnvConfig):
@@ -40,6 +56,8 @@ class ForcepsEnvConfig(EnvConfig):
             and its shadow out, as when it leaves the endoscope's view, while it still acts and `agent_pos`
             still reports it: a test of what a policy takes from the robot's own position. None (the default)
             always shows it.
+        hide_tool_until_step: with hide_tool_from_step, the step from which the frames show the tool again,
+            so it is hidden over the steps in between only; None (the default) hides it to the end.
     """
 
     task: str | None = "ForcepsApproach-v0"
@@ -51,6 +69,7 @@ class ForcepsEnvConfig(EnvConfig):
     action_dim: int = 7
     render_mode: str = "rgb_array"
     hide_tool_from_step: int | None = None
+    hide_tool_until_step: int | None = None
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(
         default_factory=lambda: {ACTION: ACTION, "agent_pos": OBS_STATE, "pixels": OBS_IMAGE}
@@ -66,6 +85,7 @@ class ForcepsEnvConfig(EnvConfig):
                 f"--env.action_dim must be 7 (pose) or 8 (pose + gripper), got {self.action_dim}."
             )
         check_hide_tool_from_step(self.hide_tool_from_step)
+        check_hide_tool_until_step(self.hide_tool_from_step, self.hide_tool_until_step)
         self.features = {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(self.action_dim,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,)),
@@ -88,5 +108,6 @@ class ForcepsEnvConfig(EnvConfig):
             "action_dim": self.action_dim,
             "render_mode": self.render_mode,
             "hide_tool_from_step": self.hide_tool_from_step,
+            "hide_tool_until_step": self.hide_tool_until_step,
             "max_episode_steps": self.max_episode_steps,
         }

@@ -10,6 +10,7 @@ Example:
 
 Writes to `--output_dir`:
     table1.json   {"model", "checkpoint", "distractors", "hide_tool_from_step" (None: the tool in view),
+                   "hide_tool_until_step" (None: hidden to the end),
                    "areas": {"I": summary, ...}, "overall": summary,
                    "attention": spread, "trials": [trial, ...]}; summary = {"min_distance_mm": {"mean", "sd"},
                    "steps_to_min": {"mean", "sd"}, "success_rate", "n"}; spread = how far each attention
@@ -47,7 +48,7 @@ from tqdm import tqdm  # noqa: E402
 
 from lerobot_tairnn import trial_stats  # noqa: E402
 from lerobot_tairnn.cli import ConfigError, parse_config  # noqa: E402
-from lerobot_tairnn.env_config import check_hide_tool_from_step  # noqa: E402
+from lerobot_tairnn.env_config import check_hide_tool_from_step, check_hide_tool_until_step  # noqa: E402
 from lerobot_tairnn.trial_stats import AREAS  # noqa: E402
 
 GYM_ID = "gym_forceps/ForcepsApproach-v0"
@@ -87,12 +88,15 @@ class EnvArgs:
             and its shadow out while the state still reports its pose, as when it leaves the endoscope's
             view: what a policy does with only the robot's own position to tell it where the tool is. None
             (the default) always shows it. table1.json and run_info.json record it.
+        hide_tool_until_step: with hide_tool_from_step, the step from which the frames show the tool again
+            (hidden over the steps in between only); None (the default) hides it to the end.
     """
 
     distractors: str = "paper"
     steps: int = 100
     fps: float = 18.0
     hide_tool_from_step: int | None = None
+    hide_tool_until_step: int | None = None
 
 
 @dataclass
@@ -313,6 +317,7 @@ def make_envs(
     fps: float = 18.0,
     action_dim: int = 7,
     hide_tool_from_step: int | None = None,
+    hide_tool_until_step: int | None = None,
 ) -> list:
     """`n` independent forceps approach envs (plain gym envs: each is reset with its own area and seed)."""
     import gym_forceps  # noqa: F401  (registers the gym ids)
@@ -330,6 +335,7 @@ def make_envs(
             action_dim=action_dim,
             max_episode_steps=steps,
             hide_tool_from_step=hide_tool_from_step,
+            hide_tool_until_step=hide_tool_until_step,
         )
         for _ in range(n)
     ]
@@ -523,7 +529,12 @@ def run_batch(
 
 
 def build_table(
-    model: str, checkpoint: str, distractors: str, trials: list[dict], hide_tool_from_step: int | None = None
+    model: str,
+    checkpoint: str,
+    distractors: str,
+    trials: list[dict],
+    hide_tool_from_step: int | None = None,
+    hide_tool_until_step: int | None = None,
 ) -> dict[str, Any]:
     """The `table1.json` dict: per-area and overall summaries plus the trial records."""
     per_area, overall = trial_stats.summarize_by_area(trials)
@@ -532,6 +543,7 @@ def build_table(
         "checkpoint": checkpoint,
         "distractors": distractors,
         "hide_tool_from_step": hide_tool_from_step,
+        "hide_tool_until_step": hide_tool_until_step,
         "areas": per_area,
         "overall": overall,
         "attention": trial_stats.attention_spread(trials),
@@ -562,6 +574,7 @@ def evaluate_policy(
     torch_threads: int = 1,
     policy_overrides: dict[str, Any] | None = None,
     hide_tool_from_step: int | None = None,
+    hide_tool_until_step: int | None = None,
 ) -> dict[str, Any]:
     """Evaluate a loaded policy on all areas and write table1.json/.md, run_info.json (and frames/).
 
@@ -590,7 +603,13 @@ def evaluate_policy(
         torch.set_num_threads(torch_threads)
     start = time.perf_counter()
     envs = make_envs(
-        batch_size, distractors, steps, fps=fps, hide_tool_from_step=hide_tool_from_step, **env_shape
+        batch_size,
+        distractors,
+        steps,
+        fps=fps,
+        hide_tool_from_step=hide_tool_from_step,
+        hide_tool_until_step=hide_tool_until_step,
+        **env_shape,
     )
     frames_wanted = {area: save_frames for area in AREAS}
     trials: list[dict] = []
@@ -630,13 +649,14 @@ def evaluate_policy(
     wall_s = time.perf_counter() - start
 
     trials.sort(key=lambda t: (AREAS.index(t["area"]), t["trial_index"]))
-    table = build_table(model, checkpoint, distractors, trials, hide_tool_from_step)
+    table = build_table(model, checkpoint, distractors, trials, hide_tool_from_step, hide_tool_until_step)
     write_outputs(table, output_dir)
     run_info = {
         "model": model,
         "checkpoint": checkpoint,
         "distractors": distractors,
         "hide_tool_from_step": hide_tool_from_step,
+        "hide_tool_until_step": hide_tool_until_step,
         "steps": steps,
         "trials_per_area": trials_per_area,
         "seed": seed,
@@ -672,6 +692,7 @@ def evaluate_checkpoint(cfg: ForcepsEvalConfig, progress: bool = True) -> dict[s
             f"--env.distractors must be one of {DISTRACTOR_LEVELS}, got {cfg.env.distractors!r}"
         )
     check_hide_tool_from_step(cfg.env.hide_tool_from_step)
+    check_hide_tool_until_step(cfg.env.hide_tool_from_step, cfg.env.hide_tool_until_step)
     checkpoint = resolve_checkpoint(cfg.policy.path)
     overrides = {} if cfg.policy.query_position is None else {"query_position": cfg.policy.query_position}
     policy, preprocessor, postprocessor, policy_cfg = load_policy(checkpoint, cfg.policy.device, overrides)
@@ -699,6 +720,7 @@ def evaluate_checkpoint(cfg: ForcepsEvalConfig, progress: bool = True) -> dict[s
         torch_threads=cfg.eval.torch_threads,
         policy_overrides=overrides,
         hide_tool_from_step=cfg.env.hide_tool_from_step,
+        hide_tool_until_step=cfg.env.hide_tool_until_step,
     )
 
 

@@ -55,7 +55,7 @@ def evaluation_complete(
     the installed simulation (scene, constants, code) with the checkpoint's own `use_amp` (what the evaluator
     now does by default), with the config fields `policy_overrides` set in place of the checkpoint's (none:
     an ablation is not the checkpoint's own evaluation) and with the tool hidden from the same step (None: in
-    view throughout)."""
+    view throughout) to the trial's end."""
     from gym_forceps.hashes import compare_hashes
 
     from lerobot_tairnn.predictive_rnn import amp_runs_natively
@@ -77,6 +77,7 @@ def evaluation_complete(
         and run.get("use_amp", False) == use_amp  # evaluations from before the flag ran in fp32
         and run.get("policy_overrides", {}) == (policy_overrides or {})
         and run.get("hide_tool_from_step") == hide_tool_from_step
+        and run.get("hide_tool_until_step") is None  # the jobs hide the tool to the end, never over a window
         and "scene_sha256" in run
         # evaluations from before the constants and code hashes are trusted, as their datasets are
         and not compare_hashes(run)[0]

@@ -323,9 +323,12 @@ def format_rate(rate: float | None) -> str:
 
 
 def tool_hidden_phrase(table: Mapping[str, Any]) -> str:
-    """ ", tool hidden from step N" for an evaluation whose frames left the tool out, else ""."""
-    step = table.get("hide_tool_from_step")
-    return "" if step is None else f", tool hidden from step {step}"
+    """ ", tool hidden from step N" (", ... until step M" when it came back) for an evaluation whose frames
+    left the tool out, else ""."""
+    step, until = table.get("hide_tool_from_step"), table.get("hide_tool_until_step")
+    if step is None:
+        return ""
+    return f", tool hidden from step {step}" + ("" if until is None else f" until step {until}")
 
 
 def table1_markdown(table: Mapping[str, Any], title: str | None = None) -> str:

@@ -320,6 +320,27 @@ def test_hide_tool_from_step_leaves_the_tool_out_of_the_frames_only(steel_grey_p
             ForcepsEnv(hide_tool_from_step=bad)
 
 
+def test_hide_tool_until_step_shows_the_tool_again_after_the_window(steel_grey_pixels):
+    shown, window = ForcepsEnv(), ForcepsEnv(hide_tool_from_step=1, hide_tool_until_step=3)
+    frames = {}
+    for name, e in (("shown", shown), ("window", window)):
+        obs, _ = e.reset(seed=3, options={"initial_area": "IV"})
+        target = hold(e)
+        target[:3] += [-0.01, 0.01, -0.01]
+        frames[name] = [obs] + [e.step(target)[0] for _ in range(4)]
+    for t, (obs_s, obs_w) in enumerate(zip(frames["shown"], frames["window"], strict=True)):
+        np.testing.assert_array_equal(obs_s["agent_pos"], obs_w["agent_pos"])
+        if t in (1, 2):
+            assert steel_grey_pixels(obs_s["pixels"]) > 50 and steel_grey_pixels(obs_w["pixels"]) < 15
+        else:  # before the window and from its end on, the very frames the tool is always shown in
+            np.testing.assert_array_equal(obs_s["pixels"], obs_w["pixels"])
+    shown.close()
+    window.close()
+    for start, until in ((None, 5), (4, 4), (4, 2), (0, True)):
+        with pytest.raises(ValueError, match="hide_tool_until_step"):
+            ForcepsEnv(hide_tool_from_step=start, hide_tool_until_step=until)
+
+
 def test_lerobots_env_factory_passes_hide_tool_from_step_on(steel_grey_pixels):
     from lerobot.envs.factory import make_env
 
@@ -333,6 +354,12 @@ def test_lerobots_env_factory_passes_hide_tool_from_step_on(steel_grey_pixels):
     assert ForcepsEnvConfig().gym_kwargs["hide_tool_from_step"] is None
     with pytest.raises(ValueError, match="--env.hide_tool_from_step"):
         ForcepsEnvConfig(hide_tool_from_step=-3)
+    window = ForcepsEnvConfig(hide_tool_from_step=10, hide_tool_until_step=20).gym_kwargs
+    assert (window["hide_tool_from_step"], window["hide_tool_until_step"]) == (10, 20)
+    with pytest.raises(ValueError, match="needs --env.hide_tool_from_step"):
+        ForcepsEnvConfig(hide_tool_until_step=20)
+    with pytest.raises(ValueError, match="must come after --env.hide_tool_from_step=10"):
+        ForcepsEnvConfig(hide_tool_from_step=10, hide_tool_until_step=10)
 
 
 def test_missing_gl_names_the_debian_packages(monkeypatch):

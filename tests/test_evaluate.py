@@ -302,10 +302,10 @@ def test_table1_json_layout(tmp_path):
     evaluate.write_outputs(_synthetic_table(), tmp_path)
     table = json.loads((tmp_path / "table1.json").read_text())
     assert list(table) == [
-        "model", "checkpoint", "distractors", "hide_tool_from_step", "areas", "overall", "attention",
-        "attention_follows", "trials",
+        "model", "checkpoint", "distractors", "hide_tool_from_step", "hide_tool_until_step", "areas",
+        "overall", "attention", "attention_follows", "trials",
     ]  # fmt: skip
-    assert table["hide_tool_from_step"] is None
+    assert table["hide_tool_from_step"] is None and table["hide_tool_until_step"] is None
     assert table["model"] == "tairnn" and table["distractors"] == "paper"
     assert list(table["areas"]) == list(AREAS)
     for summary in [*table["areas"].values(), table["overall"]]:
@@ -521,6 +521,44 @@ def test_an_evaluation_with_the_tool_hidden_says_so_and_its_frames_show_no_tool(
         )
 
 
+def test_an_evaluation_with_the_tool_hidden_over_a_window_shows_it_again_after(tmp_path, steel_grey_pixels):
+    import draccus
+
+    cfg = draccus.parse(
+        evaluate.ForcepsEvalConfig,
+        args=[
+            "--policy.path=x",
+            f"--output_dir={tmp_path}",
+            "--env.hide_tool_from_step=1",
+            "--env.hide_tool_until_step=3",
+        ],
+    )
+    evaluate.evaluate_policy(
+        ScriptedMover(),
+        tmp_path,
+        model="tairnn",
+        checkpoint="stand-in",
+        steps=4,
+        trials_per_area=1,
+        save_frames=True,
+        progress=False,
+        hide_tool_from_step=cfg.env.hide_tool_from_step,
+        hide_tool_until_step=cfg.env.hide_tool_until_step,
+    )
+    table = json.loads((tmp_path / "table1.json").read_text())
+    assert (table["hide_tool_from_step"], table["hide_tool_until_step"]) == (1, 3)
+    assert json.loads((tmp_path / "run_info.json").read_text())["hide_tool_until_step"] == 3
+    assert "tool hidden from step 1 until step 3" in (tmp_path / "table1.md").read_text()
+    with np.load(tmp_path / "frames" / "I.npz", allow_pickle=False) as npz:
+        grey = [steel_grey_pixels(frame) for frame in npz["frames"]]
+    assert grey[0] > 50 and max(grey[1:3]) < 15 and grey[3] > 50
+    # Refused when the command is read, before a checkpoint is loaded (x does not exist).
+    with pytest.raises(ValueError, match="--env.hide_tool_until_step=3 needs --env.hide_tool_from_step"):
+        evaluate.evaluate_checkpoint(
+            draccus.parse(evaluate.ForcepsEvalConfig, args=["--output_dir=o", "--env.hide_tool_until_step=3"])
+        )
+
+
 def test_closest_approach_script_gives_the_offset_at_each_trials_minimum(
     load_script, tmp_path, capsys, monkeypatch
 ):
@@ -681,3 +719,41 @@ def test_attention_tool_window_fits_the_points_to_the_tool_over_the_chosen_steps
     assert float(capsys.readouterr().out.splitlines()[-1].split(" | ")[2].split(", ")[0]) < 0.5
     with pytest.raises(SystemExit):
         script.main([str(tmp_path / "run"), "--steps", "20", "20"])
+
+
+def test_tool_hidden_windows_pairs_each_hidden_run_with_the_one_in_view(load_script, tmp_path, capsys):
+    script = load_script("tool_hidden_windows")
+
+    def evaluation(name, distances, **hidden):
+        trials = [
+            {"seed": s, "min_distance_mm": d, "steps_to_min": 30, "success": d < 10}
+            for s, d in enumerate(distances)
+        ]
+        table = {
+            "model": "tairnn",
+            "checkpoint": "ckpt",
+            "distractors": "paper",
+            **hidden,
+            "overall": trial_stats.summarize_trials(trials),
+            "trials": trials,
+        }
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "table1.json").write_text(json.dumps(table))
+        return str(tmp_path / name)
+
+    seen = evaluation("seen", [5.0, 8.0, 20.0, 12.0])
+    window = evaluation("window", [9.0, 8.0, 16.0, 16.0], hide_tool_from_step=0, hide_tool_until_step=20)
+    late = evaluation("late", [5.0, 8.0, 20.0, 12.0], hide_tool_from_step=20)
+    script.main([seen, window, late])
+    rows = capsys.readouterr().out.splitlines()
+    assert rows[3].startswith("| in view | 11.25 ± ")
+    # differences +4, 0, -4, +4: mean +1, sample SD sqrt(44 / 3), SE that over sqrt(4)
+    assert rows[4].startswith("| steps 0-19 | 12.25 ± ") and rows[4].endswith(
+        "| 50 % | +1.00 ± 1.91 mm (closer in 1 of 4) |"
+    )
+    assert rows[5].startswith("| from step 20 |") and rows[5].endswith("+0.00 ± 0.00 mm (closer in 0 of 4) |")
+    with pytest.raises(SystemExit):  # the hidden run first
+        script.main([window, seen])
+    other = evaluation("other", [1.0], hide_tool_from_step=0)
+    with pytest.raises(SystemExit):  # not the same trials
+        script.main([seen, other])

@@ -103,6 +103,9 @@ def test_an_evaluation_with_the_tool_hidden_is_kept_apart_from_the_checkpoints_o
     assert hidden.finished()
     assert not EvalJob(hidden.checkpoint, hidden.eval_dir, "paper", 10).finished()
     assert not EvalJob(hidden.checkpoint, hidden.eval_dir, "paper", 10, hide_tool_from_step=20).finished()
+    # An evaluation by hand that showed the tool again is not the jobs' hidden-to-the-end one.
+    info.write_text(json.dumps({**json.loads(info.read_text()), "hide_tool_until_step": 30}))
+    assert not hidden.finished()
     command = EvalJob(hidden.checkpoint, tmp_path / "y", "paper", 1, hide_tool_from_step=0).command()
     assert draccus.parse(ForcepsEvalConfig, args=command[1:]).env.hide_tool_from_step == 0
     assert "--env.hide_tool_from_step" not in " ".join(

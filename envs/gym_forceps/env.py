@@ -61,7 +61,8 @@ class ForcepsEnv(gym.Env):
     hide_tool_from_step: from this control step on (0: from the frame `reset()` returns), the tool (jaws,
     clevis and shaft) is left out of the rendered frames, and so is its shadow, as when it leaves the
     endoscope's view or smoke hides it; it still moves, touches the sphere and reports its pose in
-    `agent_pos`. None (the default) always shows it.
+    `agent_pos`. None (the default) always shows it. hide_tool_until_step: with hide_tool_from_step, the
+    tool is drawn again from this control step on, so only the steps in between lose it (None: to the end).
 
     reset(options={"initial_area": "III"}) puts the sphere in that area (paper Fig. 4; sampled uniformly
     otherwise); other option keys are ignored. The renderer is created at the first render, so the env
@@ -80,6 +81,7 @@ class ForcepsEnv(gym.Env):
         action_dim: int = 7,
         render_mode: str = "rgb_array",
         hide_tool_from_step: int | None = None,
+        hide_tool_until_step: int | None = None,
     ):
         if task not in tasks.TASKS:
             raise ValueError(f"task must be one of {tasks.TASKS}, got {task!r}")
@@ -93,7 +95,18 @@ class ForcepsEnv(gym.Env):
             raise ValueError(
                 f"hide_tool_from_step must be a control step >= 0 or None (never hide), got {hide_tool_from_step!r}"
             )
+        if hide_tool_until_step is not None and (
+            hide_tool_from_step is None
+            or isinstance(hide_tool_until_step, bool)
+            or hide_tool_until_step <= hide_tool_from_step
+        ):
+            raise ValueError(
+                "hide_tool_until_step must be a control step after hide_tool_from_step (which it needs), or "
+                f"None (hidden to the end), got {hide_tool_until_step!r} with hide_tool_from_step="
+                f"{hide_tool_from_step!r}"
+            )
         self.hide_tool_from_step = None if hide_tool_from_step is None else int(hide_tool_from_step)
+        self.hide_tool_until_step = None if hide_tool_until_step is None else int(hide_tool_until_step)
         self.task, self.action_dim, self.render_mode = task, action_dim, render_mode
         # LeRobot's rollout asks every env of its vector env for this; in an AsyncVectorEnv a missing
         # attribute ends the worker, and the rollout with it.
@@ -218,7 +231,9 @@ class ForcepsEnv(gym.Env):
         if self._scene_options is None:
             self._renderer.update_scene(self.data, camera=self._camera_id)
         else:
-            hidden = self._step_count >= self.hide_tool_from_step
+            hidden = self._step_count >= self.hide_tool_from_step and (
+                self.hide_tool_until_step is None or self._step_count < self.hide_tool_until_step
+            )
             option = self._scene_options[hidden]
             self._renderer.update_scene(self.data, camera=self._camera_id, scene_option=option)
         return self._renderer.render()
