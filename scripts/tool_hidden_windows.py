@@ -2,9 +2,10 @@
 
 `lerobot-tairnn-eval --env.hide_tool_from_step=A [--env.hide_tool_until_step=B]` leaves the tool out of the frames
 from step A (up to step B, where it comes back). Give one checkpoint's in-view evaluation first and its
-hidden-tool ones after it, all with the same trials (the same `--seed` and trials per area); prints a markdown
-row per evaluation: which steps lost the tool, the minimum distance (mean ± SD over the trials), the success rate,
-and the minimum distance minus the in-view run's, trial by trial (mean ± SE; in how many trials it came closer).
+hidden-tool ones after it, all with the same trials (the same `--seed` and trials per area; the checkpoint's
+path is compared resolved, a relative one from the working directory). Prints a markdown row per evaluation:
+which steps lost the tool, the minimum distance (mean ± SD over the trials), the success rate, and the minimum
+distance minus the in-view run's, trial by trial (mean ± SE; in how many trials it came closer).
 
     python scripts/tool_hidden_windows.py outputs/demo/tairnn outputs/eval/tairnn-hidden-0-20 \
         outputs/eval/tairnn-hidden-20
@@ -13,6 +14,7 @@ and the minimum distance minus the in-view run's, trial by trial (mean ± SE; in
 import argparse
 from pathlib import Path
 
+from lerobot_tairnn.evaluation_jobs import same_checkpoint
 from lerobot_tairnn.trial_stats import (
     format_mean_sd,
     format_paired,
@@ -52,9 +54,15 @@ def main(argv: list[str] | None = None) -> None:
     )
     for run in args.hidden:
         table = load_evaluation(run)
-        for key in ("checkpoint", "distractors"):
-            if table.get(key) != seen.get(key):
-                parser.error(f"{run} and {args.in_view} differ in {key}: {table.get(key)} / {seen.get(key)}")
+        if not same_checkpoint(table.get("checkpoint"), seen.get("checkpoint") or ""):
+            parser.error(
+                f"{run} and {args.in_view} evaluated other checkpoints: {table.get('checkpoint')} / "
+                f"{seen.get('checkpoint')} (a relative path is taken from the working directory)"
+            )
+        if table.get("distractors") != seen.get("distractors"):
+            parser.error(
+                f"{run} and {args.in_view} differ in distractors: {table.get('distractors')} / {seen.get('distractors')}"
+            )
         paired = paired_by_trial(seen, table)
         if paired is None or paired["n"] != len(seen["trials"]):
             parser.error(f"{run} does not hold {args.in_view}'s trials: evaluate both with the same --seed")

@@ -757,3 +757,6 @@ def test_tool_hidden_windows_pairs_each_hidden_run_with_the_one_in_view(load_scr
     other = evaluation("other", [1.0], hide_tool_from_step=0)
     with pytest.raises(SystemExit):  # not the same trials
         script.main([seen, other])
+    elsewhere = evaluation("elsewhere", [5.0, 8.0, 20.0, 12.0], hide_tool_from_step=0, checkpoint="ckpt2")
+    with pytest.raises(SystemExit):  # another checkpoint
+        script.main([seen, elsewhere])
