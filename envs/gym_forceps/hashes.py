@@ -54,6 +54,9 @@ EQUIVALENT_HASHES = {
         "43fbe2568ba7bf6ff0a48b2d609b5bd5680a17facd17ad3fd11bd3acd4fd8f27": (
             "2026-12-23, the env's hide_tool_from_step (default None: the tool is always drawn, as before)"
         ),
+        "7a364c25dfd9cf9b0744c8b8b133f27f2c34b1f8710bfa420bcc3972af55b5aa": (
+            "2026-12-24, the env's hide_tool_until_step (default None: hidden to the end, as before)"
+        ),
     },
 }
 
