@@ -552,7 +552,7 @@ def test_an_evaluation_with_the_tool_hidden_over_a_window_shows_it_again_after(t
     with np.load(tmp_path / "frames" / "I.npz", allow_pickle=False) as npz:
         grey = [steel_grey_pixels(frame) for frame in npz["frames"]]
     assert grey[0] > 50 and max(grey[1:3]) < 15 and grey[3] > 50
-    # Refused when the command is read, before a checkpoint is loaded (x does not exist).
+    # Refused when the command is read, before any checkpoint is looked for (none is given here).
     with pytest.raises(ValueError, match="--env.hide_tool_until_step=3 needs --env.hide_tool_from_step"):
         evaluate.evaluate_checkpoint(
             draccus.parse(evaluate.ForcepsEvalConfig, args=["--output_dir=o", "--env.hide_tool_until_step=3"])
