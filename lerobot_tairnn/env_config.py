@@ -28,7 +28,8 @@ def check_hide_tool_until_step(from_step: int | None, until_step: int | None, pr
     if from_step is None:
         raise ConfigError(
             f"{prefix}hide_tool_until_step={until_step} needs {prefix}hide_tool_from_step, the step the tool "
-            f"leaves the frames (e.g. {prefix}hide_tool_from_step=10 {prefix}hide_tool_until_step={until_step})"
+            f"leaves the frames (e.g. {prefix}hide_tool_from_step=10 "
+            f"{prefix}hide_tool_until_step={until_step})"
         )
     if until_step <= from_step:
         raise ConfigError(

@@ -1,11 +1,11 @@
-"""What hiding the tool over each stretch of the approach costs one checkpoint, paired by trial with its run in view.
+"""What hiding the tool over each stretch of an approach costs a checkpoint, paired by trial with it in view.
 
-`lerobot-tairnn-eval --env.hide_tool_from_step=A [--env.hide_tool_until_step=B]` leaves the tool out of the frames
-from step A (up to step B, where it comes back). Give one checkpoint's in-view evaluation first and its
+`lerobot-tairnn-eval --env.hide_tool_from_step=A [--env.hide_tool_until_step=B]` leaves the tool out of the
+frames from step A (up to step B, where it comes back). Give one checkpoint's in-view evaluation first and its
 hidden-tool ones after it, all with the same trials (the same `--seed` and trials per area; the checkpoint's
 path is compared resolved, a relative one from the working directory). Prints a markdown row per evaluation:
-which steps lost the tool, the minimum distance (mean ± SD over the trials), the success rate, and the minimum
-distance minus the in-view run's, trial by trial (mean ± SE; in how many trials it came closer).
+which steps lost the tool, the minimum distance (mean ± SD over the trials), the success rate, and the
+minimum distance minus the in-view run's, trial by trial (mean ± SE; in how many trials it came closer).
 
     python scripts/tool_hidden_windows.py outputs/demo/tairnn outputs/eval/tairnn-hidden-0-20 \
         outputs/eval/tairnn-hidden-20
@@ -42,15 +42,18 @@ def main(argv: list[str] | None = None) -> None:
     seen = load_evaluation(args.in_view)
     if seen.get("hide_tool_from_step") is not None:
         parser.error(
-            f"{args.in_view} was evaluated with the tool hidden ({hidden_steps(seen)}): put the in-view run first"
+            f"{args.in_view} was evaluated with the tool hidden ({hidden_steps(seen)}): "
+            "put the in-view run first"
         )
     print(
         f"{seen.get('model', '?').upper()}, {seen.get('checkpoint')}, distractors `{seen.get('distractors')}`"
     )
     print("| Tool hidden | Min. distance | Success | Minus in view, paired by trial |")
     print("|---|---|---|---|")
+    overall = seen["overall"]
     print(
-        f"| in view | {format_mean_sd(seen['overall']['min_distance_mm'], 2)} mm | {format_rate(seen['overall']['success_rate'])} | |"
+        f"| in view | {format_mean_sd(overall['min_distance_mm'], 2)} mm "
+        f"| {format_rate(overall['success_rate'])} | |"
     )
     for run in args.hidden:
         table = load_evaluation(run)
@@ -61,7 +64,8 @@ def main(argv: list[str] | None = None) -> None:
             )
         if table.get("distractors") != seen.get("distractors"):
             parser.error(
-                f"{run} and {args.in_view} differ in distractors: {table.get('distractors')} / {seen.get('distractors')}"
+                f"{run} and {args.in_view} differ in distractors: "
+                f"{table.get('distractors')} / {seen.get('distractors')}"
             )
         paired = paired_by_trial(seen, table)
         if paired is None or paired["n"] != len(seen["trials"]):

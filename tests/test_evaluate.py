@@ -751,7 +751,8 @@ def test_tool_hidden_windows_pairs_each_hidden_run_with_the_one_in_view(load_scr
     assert rows[4].startswith("| steps 0-19 | 12.25 ± ") and rows[4].endswith(
         "| 50 % | +1.00 ± 1.91 mm (closer in 1 of 4) |"
     )
-    assert rows[5].startswith("| from step 20 |") and rows[5].endswith("+0.00 ± 0.00 mm (closer in 0 of 4) |")
+    assert rows[5].startswith("| from step 20 |")
+    assert rows[5].endswith("+0.00 ± 0.00 mm (closer in 0 of 4) |")
     with pytest.raises(SystemExit):  # the hidden run first
         script.main([window, seen])
     other = evaluation("other", [1.0], hide_tool_from_step=0)
