@@ -18,26 +18,9 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_tairnn.training_jobs import console_script, run_side_by_side
-from lerobot_tairnn.trial_stats import AREAS
+from lerobot_tairnn.trial_stats import AREAS, same_checkpoint
 
 log = logging.getLogger("lerobot_tairnn.evaluation_jobs")
-
-
-def same_checkpoint(recorded: str | None, checkpoint: Path | str) -> bool:
-    """Whether `recorded`, the checkpoint run_info.json names, is `checkpoint`. A local folder compares by its
-    resolved path, since the evaluator records `--policy.path` as it was spelled: a rerun with an absolute
-    `--output_dir` where the first run had a relative one would otherwise delete and redo every evaluation.
-    A Hub id compares by its text."""
-    if recorded is None:
-        return False
-    if recorded == str(checkpoint):
-        return True
-    recorded_path, checkpoint_path = Path(recorded), Path(checkpoint)
-    return (
-        recorded_path.exists()
-        and checkpoint_path.exists()
-        and recorded_path.resolve() == checkpoint_path.resolve()
-    )
 
 
 def evaluation_complete(

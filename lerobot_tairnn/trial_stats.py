@@ -263,6 +263,39 @@ def over_training_seeds(runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return {"models": models, "difference": difference}
 
 
+def same_checkpoint(recorded: str | None, checkpoint: Path | str) -> bool:
+    """Whether `recorded`, the checkpoint run_info.json names, is `checkpoint`. A local folder compares by its
+    resolved path, since the evaluator records `--policy.path` as it was spelled: a rerun with an absolute
+    `--output_dir` where the first run had a relative one would otherwise delete and redo every evaluation.
+    A Hub id compares by its text."""
+    if recorded is None:
+        return False
+    if recorded == str(checkpoint):
+        return True
+    recorded_path, checkpoint_path = Path(recorded), Path(checkpoint)
+    return (
+        recorded_path.exists()
+        and checkpoint_path.exists()
+        and recorded_path.resolve() == checkpoint_path.resolve()
+    )
+
+
+def differing_run(first: Mapping[str, Any], second: Mapping[str, Any]) -> str | None:
+    """Why two evaluations' trials are not the same checkpoint's under the same disturbances, for the scripts
+    that pair them: the setting that differs with both values, or None when nothing does. The checkpoints
+    compare as `same_checkpoint` has them (a relative path is taken from the working directory)."""
+    if first.get("checkpoint") != second.get("checkpoint") and not same_checkpoint(
+        second.get("checkpoint"), first.get("checkpoint") or ""
+    ):
+        return (
+            f"checkpoint: {first.get('checkpoint')} / {second.get('checkpoint')} "
+            "(a relative path is taken from the working directory)"
+        )
+    if first.get("distractors") != second.get("distractors"):
+        return f"distractors: {first.get('distractors')} / {second.get('distractors')}"
+    return None
+
+
 def paired_trials(first: Mapping[str, Any], second: Mapping[str, Any]) -> list[tuple[dict, dict]]:
     """The (first, second) trials of two evaluations that share a trial seed, in `first`'s order: two
     evaluations with the same base seed give their trials the same seeds, hence the same initial conditions."""

@@ -22,7 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_tairnn.trial_stats import format_paired, load_evaluation, paired_by_trial, paired_trials
+from lerobot_tairnn.trial_stats import (
+    differing_run,
+    format_paired,
+    load_evaluation,
+    paired_by_trial,
+    paired_trials,
+)
 
 IMAGE_SIZE = 64  # attention points are fractions of the image; the policies see 64x64 frames
 DIVERGENCE_STEPS = (1, 10, 30)
@@ -97,11 +103,8 @@ def main(argv: list[str] | None = None) -> None:
                 f"{unseen_dir} was not evaluated with the tool hidden from step 0 "
                 f"(hide_tool_from_step: {unseen.get('hide_tool_from_step')}), so its first frames show the tool"
             )
-        for key in ("checkpoint", "distractors"):
-            if seen.get(key) != unseen.get(key):
-                parser.error(
-                    f"{seen_dir} and {unseen_dir} differ in {key}: {seen.get(key)} / {unseen.get(key)}"
-                )
+        if difference := differing_run(seen, unseen):
+            parser.error(f"{seen_dir} and {unseen_dir} differ in {difference}")
         try:
             effect = tool_effect(seen, unseen)
         except ValueError as err:

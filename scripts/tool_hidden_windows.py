@@ -14,8 +14,8 @@ minimum distance minus the in-view run's, trial by trial (mean ± SE; in how man
 import argparse
 from pathlib import Path
 
-from lerobot_tairnn.evaluation_jobs import same_checkpoint
 from lerobot_tairnn.trial_stats import (
+    differing_run,
     format_mean_sd,
     format_paired,
     format_rate,
@@ -57,16 +57,8 @@ def main(argv: list[str] | None = None) -> None:
     )
     for run in args.hidden:
         table = load_evaluation(run)
-        if not same_checkpoint(table.get("checkpoint"), seen.get("checkpoint") or ""):
-            parser.error(
-                f"{run} and {args.in_view} evaluated other checkpoints: {table.get('checkpoint')} / "
-                f"{seen.get('checkpoint')} (a relative path is taken from the working directory)"
-            )
-        if table.get("distractors") != seen.get("distractors"):
-            parser.error(
-                f"{run} and {args.in_view} differ in distractors: "
-                f"{table.get('distractors')} / {seen.get('distractors')}"
-            )
+        if difference := differing_run(seen, table):
+            parser.error(f"{args.in_view} and {run} differ in {difference}")
         paired = paired_by_trial(seen, table)
         if paired is None or paired["n"] != len(seen["trials"]):
             parser.error(f"{run} does not hold {args.in_view}'s trials: evaluate both with the same --seed")
