@@ -22,7 +22,8 @@ Stages (each is reused when its output is already complete, unless --force):
                 TAIRNN with the constant query are evaluated once more under paper with the frames leaving
                 the tool out from control step N on -> <out>/<model>-tool-hidden-<N>/,
                 <out>/tairnn-constant-query-tool-hidden-<N>/: what each does when only the robot's own
-                position says where the tool is.
+                position says where the tool is. --hide_tool_windows 0 0-20 20 does so once per window
+                (N-M: hidden over steps N to M - 1 only) -> <out>/<model>-tool-hidden-<N>[-<M>]/.
     4. figures  Figs. 5-8 and rollout videos -> <out>/figures/
     5. report   <out>/report.md: Table I beside the paper's numbers, success rates, figures, the
                 disturbance comparison, the machine, the date and the wall time of every stage.
@@ -45,7 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_tairnn import trial_stats
-from lerobot_tairnn.env_config import check_hide_tool_from_step
+from lerobot_tairnn.env_config import ToolHiddenWindow
 from lerobot_tairnn.evaluation_jobs import EvalJob
 from lerobot_tairnn.record import INITIAL_AREA_MODES, recorded_env_setting, simulation_mismatch
 from lerobot_tairnn.training_jobs import (
@@ -226,6 +227,16 @@ def model_train_flags(args: argparse.Namespace) -> dict[str, tuple[str, ...]]:
     return flags
 
 
+def tool_hidden_windows(args: argparse.Namespace) -> tuple[ToolHiddenWindow, ...]:
+    """The windows of `--hide_tool_from_step N` (from N on) and `--hide_tool_windows`, each once, in order
+    (a malformed one is a usage error before anything runs)."""
+    given = (
+        [] if args.hide_tool_from_step is None else [("--hide_tool_from_step", str(args.hide_tool_from_step))]
+    )
+    given += [("--hide_tool_windows", w) for w in args.hide_tool_windows or []]
+    return tuple(dict.fromkeys(ToolHiddenWindow.parse(text, flag) for flag, text in given))
+
+
 # ------------------------------------------------------------------------------ training + evaluation
 
 
@@ -258,13 +269,14 @@ def constant_query_dir_name(distractors: str) -> str:
     return CONSTANT_QUERY_DIR if distractors == "paper" else f"{CONSTANT_QUERY_DIR}-{distractors}"
 
 
-def hidden_tool_dir_name(model: str, hide_tool_from_step: int, query_position: str | None = None) -> str:
-    """Where an evaluation with the tool hidden from `hide_tool_from_step` goes (under `paper`)."""
+def hidden_tool_dir_name(model: str, window: ToolHiddenWindow, query_position: str | None = None) -> str:
+    """Where an evaluation with the tool hidden over `window` goes (under `paper`): `<model>-tool-hidden-0`
+    (from step 0 on), `<model>-tool-hidden-0-20` (steps 0-19)."""
     name = CONSTANT_QUERY_DIR if query_position == "constant" else model
-    return f"{name}-tool-hidden-{hide_tool_from_step}"
+    return f"{name}-tool-hidden-{window.tag}"
 
 
-# The evaluations of `--hide_tool_from_step`: (model, query_position) and how the report names each.
+# The evaluations of each hidden-tool window: (model, query_position) and how the report names each.
 HIDDEN_TOOL_RUNS = {
     ("sarnn", None): "SARNN",
     ("tairnn", None): "TAIRNN",
@@ -477,28 +489,37 @@ def constant_query_section(by_level: dict[tuple[str, str], dict], constant: dict
     return [*lines, ""]
 
 
-def hidden_tool_explanation(step: int) -> str:
-    """What hiding the tool from `step` does and why it tests TAIRNN's query (the demo's and study's reports)."""
+def hidden_tool_explanation(window: ToolHiddenWindow) -> str:
+    """What hiding the tool over `window` does and why it tests TAIRNN's query (the demo's and study's
+    reports)."""
+    steps = (
+        f"from control step {window.from_step} on"
+        if window.until_step is None
+        else f"over control steps {window.from_step}-{window.until_step - 1}, drawing it again from step "
+        f"{window.until_step}"
+    )
     return (
-        f"the frames leaving the tool and its shadow out from control step {step} on "
-        f"(`--env.hide_tool_from_step={step}`), as when it leaves the endoscope's view; the state still reports "
-        "its pose. The paper gives the tool leaving the view as why both models failed on its right-hand areas. "
-        "Once it is hidden nothing in the image says where the tool is, so an attention point can only follow it "
-        "through TAIRNN's queries, which read its position; with the constant query nothing of the attention can."
+        f"the frames leaving the tool and its shadow out {steps} (`{' '.join(window.env_flags())}`), as when it "
+        "leaves the endoscope's view; the state still reports its pose. The paper gives the tool leaving the view "
+        "as why both models failed on its right-hand areas. While it is hidden nothing in the image says where "
+        "the tool is, so an attention point can only follow it through TAIRNN's queries, which read its "
+        "position; with the constant query nothing of the attention can."
     )
 
 
 def hidden_tool_section(
-    by_level: dict[tuple[str, str], dict], hidden: dict[tuple[str, str | None], dict], step: int | None
+    by_level: dict[tuple[str, str], dict],
+    hidden: dict[tuple[str, str | None], dict],
+    window: ToolHiddenWindow | None,
 ) -> list[str]:
-    """The report's evaluations with the tool hidden from `step` (`hidden[(model, query_position)]`) beside
+    """The report's evaluations with the tool hidden over `window` (`hidden[(model, query_position)]`) beside
     each model's own under `paper`, with the differences paired by trial."""
-    if step is None or not hidden:
+    if window is None or not hidden:
         return []
     lines = [
-        f"## With the tool hidden from step {step}",
+        f"## With the tool hidden {window.phrase}",
         "",
-        f"The same checkpoints on the same trials under `paper`, with {hidden_tool_explanation(step)}",
+        f"The same checkpoints on the same trials under `paper`, with {hidden_tool_explanation(window)}",
         "",
         "| Model | Tool | Min. distance [mm] | Steps to min. | Success | Success I-V "
         "| Points following the sphere / the tool |",
@@ -509,7 +530,7 @@ def hidden_tool_section(
         for (model, q), label in HIDDEN_TOOL_RUNS.items()
         if q is None
     ]
-    rows += [(label, f"hidden from step {step}", hidden.get(key)) for key, label in HIDDEN_TOOL_RUNS.items()]
+    rows += [(label, f"hidden {window.phrase}", hidden.get(key)) for key, label in HIDDEN_TOOL_RUNS.items()]
     for label, tool, table in rows:
         if table is None:
             continue
@@ -558,13 +579,14 @@ def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) 
         for level in DISTRACTOR_LEVELS
         if (path := output_dir / constant_query_dir_name(level) / "table1.json").is_file()
     }
-    step = settings.get("hide_tool_from_step")
-    hidden = {}
-    if step is not None:
+    hidden_sections = []
+    for window in settings.get("hide_tool_windows", ()):
+        hidden = {}
         for model, query_position in HIDDEN_TOOL_RUNS:
-            path = output_dir / hidden_tool_dir_name(model, step, query_position) / "table1.json"
+            path = output_dir / hidden_tool_dir_name(model, window, query_position) / "table1.json"
             if path.is_file():
                 hidden[(model, query_position)] = load_json(path)
+        hidden_sections += hidden_tool_section(by_level, hidden, window)
     train_info = []
     for model in MODELS:
         cfg_path = checkpoint_path(output_dir / "train" / model) / "train_config.json"
@@ -615,7 +637,7 @@ def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) 
         "table1.json holds each point's R²).",
         "",
         *constant_query_section(by_level, constant),
-        *hidden_tool_section(by_level, hidden, step),
+        *hidden_sections,
         "## Figures (area II, first trial, the same initial state for both models)",
         "",
     ]
@@ -696,13 +718,13 @@ def run_demo(
     config_dir: Path | None = None,
     training_steps: int | None = None,
     train_flags: dict[str, Sequence[str]] | None = None,
-    hide_tool_from_step: int | None = None,
+    hide_tool_windows: Sequence[ToolHiddenWindow] = (),
     initial_areas: str = "random",
 ) -> Path:
     """The whole `make demo` pipeline; returns the report path. `training_steps` overrides the quick
     configs' optimiser steps (None: what they set); `train_flags[model]` are lerobot-train flags added to that
-    model's config (checked by `check_train_flags`); `hide_tool_from_step` adds the evaluations with the tool
-    hidden from that step (None: none); `initial_areas` is the recorder's `--env.initial_areas`."""
+    model's config (checked by `check_train_flags`); each of `hide_tool_windows` adds the evaluations with the
+    tool hidden over its steps; `initial_areas` is the recorder's `--env.initial_areas`."""
     train_flags = {m: tuple((train_flags or {}).get(m, ())) for m in MODELS}
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
@@ -750,22 +772,22 @@ def run_demo(
         )
         for level in levels
     ]
-    if hide_tool_from_step is not None:
-        eval_jobs += [
-            EvalJob(
-                checkpoint_path(output_dir / "train" / model),
-                output_dir / hidden_tool_dir_name(model, hide_tool_from_step, query_position),
-                "paper",
-                trials_per_area,
-                seed,
-                steps,
-                save_frames=query_position is None,  # for lerobot-tairnn-figures on the hidden-tool trials
-                batch_size=batch_size,
-                query_position=query_position,
-                hide_tool_from_step=hide_tool_from_step,
-            )
-            for model, query_position in HIDDEN_TOOL_RUNS
-        ]
+    eval_jobs += [
+        EvalJob(
+            checkpoint_path(output_dir / "train" / model),
+            output_dir / hidden_tool_dir_name(model, window, query_position),
+            "paper",
+            trials_per_area,
+            seed,
+            steps,
+            save_frames=query_position is None,  # for lerobot-tairnn-figures on the hidden-tool trials
+            batch_size=batch_size,
+            query_position=query_position,
+            tool_hidden=window,
+        )
+        for window in hide_tool_windows
+        for model, query_position in HIDDEN_TOOL_RUNS
+    ]
     # One name whatever is evaluated, so a rerun that adds evaluations adds its time to this stage's; before
     # 2026-12-24 the name listed the evaluations, one entry per set of them.
     stage = f"train {' + '.join(MODELS)}, evaluate"
@@ -782,7 +804,7 @@ def run_demo(
         "steps": steps,
         "data_root": str(data_root),
         "train_flags": train_flags,
-        "hide_tool_from_step": hide_tool_from_step,
+        "hide_tool_windows": tuple(hide_tool_windows),
         "initial_areas": initial_areas,
     }
     report = write_report(output_dir, timer, settings)
@@ -820,6 +842,22 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
         help="where the recorded episodes start (the recorder's --env.initial_areas): random, drawn from each "
         "episode's seed (15 episodes: 5 / 5 / 1 / 2 / 2 in areas I-V), or cycle, areas I-V in turn",
     )
+    parser.add_argument(
+        "--hide_tool_from_step",
+        type=int,
+        default=None,
+        metavar="N",
+        help="also evaluate the models under paper with the frames leaving the tool out from control step N on "
+        "(0: throughout), paired by trial in the report with their evaluations in view (SARNN, TAIRNN, and "
+        "TAIRNN with the constant query where it is evaluated)",
+    )
+    parser.add_argument(
+        "--hide_tool_windows",
+        nargs="+",
+        metavar="N[-M]",
+        help="as --hide_tool_from_step, once per window: N hides the tool from step N on, N-M over steps N to "
+        "M - 1 only (it comes back at M); e.g. 0 0-20 20",
+    )
     parser.add_argument("--force", action="store_true", help="redo every stage even when its output exists")
     for name, whose in (("train_flag", "both models'"), *((f"{m}_flag", f"{m.upper()}'s") for m in MODELS)):
         parser.add_argument(
@@ -851,19 +889,10 @@ def main(argv: Sequence[str] | None = None) -> None:
         help="optimiser steps of both trainings (default: the quick configs' steps); see the README's Speed "
         "section for what half of them costs on a CPU without bfloat16 instructions",
     )
-    parser.add_argument(
-        "--hide_tool_from_step",
-        type=int,
-        default=None,
-        metavar="N",
-        help="also evaluate SARNN, TAIRNN and TAIRNN with the constant query under paper with the frames "
-        "leaving the tool out from control step N on (0: throughout), paired by trial with their own "
-        "evaluations in the report",
-    )
     add_run_arguments(parser)
     args = parser.parse_args(argv)
     try:
-        check_hide_tool_from_step(args.hide_tool_from_step, "--hide_tool_from_step")
+        hide_tool_windows = tool_hidden_windows(args)
         train_flags = model_train_flags(args)
     except ValueError as err:
         parser.error(str(err))
@@ -880,7 +909,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         args.config_dir,
         args.training_steps,
         train_flags,
-        args.hide_tool_from_step,
+        hide_tool_windows,
         args.initial_areas,
     )
     print(f"wrote {report}")

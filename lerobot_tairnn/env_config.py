@@ -38,6 +38,63 @@ def check_hide_tool_until_step(from_step: int | None, until_step: int | None, pr
         )
 
 
+@dataclass(frozen=True)
+class ToolHiddenWindow:
+    """The control steps whose frames leave the tool out: from `from_step` up to, not including,
+    `until_step` (None: to the trial's end). The env's `hide_tool_from_step` / `hide_tool_until_step`, as one
+    value the pipelines' `--hide_tool_windows` can list several of."""
+
+    from_step: int
+    until_step: int | None = None
+
+    def __post_init__(self):
+        check_hide_tool_from_step(self.from_step)
+        check_hide_tool_until_step(self.from_step, self.until_step)
+
+    @classmethod
+    def parse(cls, text: str, flag: str = "--hide_tool_windows") -> "ToolHiddenWindow":
+        """`"20"`: from step 20 on; `"0-20"`: steps 0 to 19, the tool back from step 20."""
+        first, _, until = str(text).partition("-")
+        try:
+            return cls(int(first), int(until) if until else None)
+        except ValueError as err:
+            detail = f" ({err})" if isinstance(err, ConfigError) else ""
+            raise ConfigError(
+                f"{flag}: {text!r} is not a window of control steps{detail}; give N (the tool hidden from "
+                "step N on) or N-M (hidden over steps N to M - 1), e.g. 0 0-20 20"
+            ) from None
+
+    @classmethod
+    def of_table(cls, table: dict) -> "ToolHiddenWindow | None":
+        """The window an evaluation's table1.json or run_info.json was made with; None: the tool in view."""
+        step = table.get("hide_tool_from_step")
+        return None if step is None else cls(step, table.get("hide_tool_until_step"))
+
+    @property
+    def tag(self) -> str:
+        """`"20"` or `"0-20"`, as `parse` reads it: the suffix of the pipelines' folders."""
+        return str(self.from_step) if self.until_step is None else f"{self.from_step}-{self.until_step}"
+
+    @property
+    def steps_text(self) -> str:
+        """`"from step 20"` or `"steps 0-19"`."""
+        if self.until_step is None:
+            return f"from step {self.from_step}"
+        return f"steps {self.from_step}-{self.until_step - 1}"
+
+    @property
+    def phrase(self) -> str:
+        """`"from step 20"` or `"over steps 0-19"`, after "the tool hidden"."""
+        return self.steps_text if self.until_step is None else f"over {self.steps_text}"
+
+    def env_flags(self, prefix: str = "--env.") -> list[str]:
+        """The evaluator's (or recorder's) flags for this window."""
+        flags = [f"{prefix}hide_tool_from_step={self.from_step}"]
+        return (
+            flags if self.until_step is None else [*flags, f"{prefix}hide_tool_until_step={self.until_step}"]
+        )
+
+
 @EnvConfig.register_subclass("forceps")
 @dataclass
 class ForcepsEnvConfig(EnvConfig):

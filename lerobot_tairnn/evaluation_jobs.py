@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from lerobot_tairnn.env_config import ToolHiddenWindow
 from lerobot_tairnn.training_jobs import console_script, run_side_by_side
 from lerobot_tairnn.trial_stats import AREAS, same_checkpoint
 
@@ -32,13 +33,13 @@ def evaluation_complete(
     steps: int,
     save_frames: bool,
     policy_overrides: dict[str, Any] | None = None,
-    hide_tool_from_step: int | None = None,
+    tool_hidden: ToolHiddenWindow | None = None,
 ) -> bool:
     """Whether `eval_dir` holds an evaluation of this checkpoint with these settings, newer than it, made on
     the installed simulation (scene, constants, code) with the checkpoint's own `use_amp` (what the evaluator
     now does by default), with the config fields `policy_overrides` set in place of the checkpoint's (none:
-    an ablation is not the checkpoint's own evaluation) and with the tool hidden from the same step (None: in
-    view throughout) to the trial's end."""
+    an ablation is not the checkpoint's own evaluation) and with the tool hidden over the same steps
+    (`tool_hidden`; None: in view throughout)."""
     from gym_forceps.hashes import compare_hashes
 
     from lerobot_tairnn.predictive_rnn import amp_runs_natively
@@ -59,8 +60,7 @@ def evaluation_complete(
         and run.get("steps") == steps
         and run.get("use_amp", False) == use_amp  # evaluations from before the flag ran in fp32
         and run.get("policy_overrides", {}) == (policy_overrides or {})
-        and run.get("hide_tool_from_step") == hide_tool_from_step
-        and run.get("hide_tool_until_step") is None  # the jobs hide the tool to the end, never over a window
+        and ToolHiddenWindow.of_table(run) == tool_hidden
         and "scene_sha256" in run
         # evaluations from before the constants and code hashes are trusted, as their datasets are
         and not compare_hashes(run)[0]
@@ -88,8 +88,8 @@ class EvalJob:
     batch_size: int = 5
     # TAIRNN's `query_position` in place of the checkpoint's (the ablation; see TAIRNNConfig); None keeps it.
     query_position: str | None = None
-    # The env's `hide_tool_from_step`: the frames leave the tool out from this step on; None shows it.
-    hide_tool_from_step: int | None = None
+    # The control steps whose frames leave the tool out (the env's hide_tool_from/until_step); None shows it.
+    tool_hidden: ToolHiddenWindow | None = None
 
     @property
     def policy_overrides(self) -> dict[str, Any]:
@@ -113,7 +113,7 @@ class EvalJob:
             self.steps,
             self.save_frames,
             self.policy_overrides,
-            self.hide_tool_from_step,
+            self.tool_hidden,
         )
 
     def command(self, force: bool = False) -> list[str] | None:
@@ -138,11 +138,7 @@ class EvalJob:
             f"--save_frames={str(self.save_frames).lower()}",
             f"--output_dir={eval_dir}",
             *(f"--policy.{name}={value}" for name, value in self.policy_overrides.items()),
-            *(
-                []
-                if self.hide_tool_from_step is None
-                else [f"--env.hide_tool_from_step={self.hide_tool_from_step}"]
-            ),
+            *([] if self.tool_hidden is None else self.tool_hidden.env_flags()),
         ]
 
 

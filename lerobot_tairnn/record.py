@@ -45,7 +45,7 @@ from tqdm import tqdm
 
 from lerobot_tairnn.camera_info import read_camera_info, write_camera_info
 from lerobot_tairnn.cli import parse_config
-from lerobot_tairnn.env_config import check_hide_tool_from_step
+from lerobot_tairnn.env_config import check_hide_tool_from_step, check_hide_tool_until_step
 
 logger = logging.getLogger(__name__)
 
@@ -67,6 +67,7 @@ LEGACY_ENV_SETTINGS = {
     "approach_variation": 1.0,
     "approach_steps": [28, 37],
     "hide_tool_from_step": None,
+    "hide_tool_until_step": None,
 }
 
 
@@ -116,6 +117,9 @@ class RecordEnvConfig:
             leave the tool and its shadow out, as when it leaves the endoscope's view, while the states and
             actions are the expert's as ever: demonstrations in which only the robot's own position says
             where the tool is. None (the default) always shows it.
+        hide_tool_until_step: with hide_tool_from_step, the step of each episode from which the frames show
+            the tool again, so it is hidden over the steps in between only; None (the default) hides it to
+            the episode's end.
     """
 
     task: str = "ForcepsPickPlace-v0"
@@ -125,6 +129,7 @@ class RecordEnvConfig:
     observation_width: int = 64
     initial_areas: str = "random"
     hide_tool_from_step: int | None = None
+    hide_tool_until_step: int | None = None
 
 
 @dataclass
@@ -189,6 +194,7 @@ class RecordConfig:
                 f"--env.initial_areas must be one of {INITIAL_AREA_MODES}, got {self.env.initial_areas!r}"
             )
         check_hide_tool_from_step(self.env.hide_tool_from_step)
+        check_hide_tool_until_step(self.env.hide_tool_from_step, self.env.hide_tool_until_step)
         if self.dataset.num_episodes < 1:
             raise ValueError(f"--dataset.num_episodes must be >= 1, got {self.dataset.num_episodes}")
         if self.env.fps <= 0:
@@ -239,6 +245,7 @@ def env_settings(cfg: RecordConfig) -> dict:
         "approach_steps": list(cfg.expert.approach_steps),
         "initial_areas": cfg.env.initial_areas,
         "hide_tool_from_step": cfg.env.hide_tool_from_step,
+        "hide_tool_until_step": cfg.env.hide_tool_until_step,
     }
 
 
@@ -274,6 +281,9 @@ EQUIVALENT_RECORDER_SHA256 = {
     ),
     "c25d12f641e518818896955c11c34d41468ebbc7179f9afebe0bea921cdd09e6": (
         "2026-12-23, --env.hide_tool_from_step (default unset: the tool is always drawn, as before)"
+    ),
+    "5d0f2d946441d33efd255cab67504d7741b44f687578ade4d9ef11afb9b2e4a5": (
+        "2026-12-25, --env.hide_tool_until_step (default unset: a hidden tool stays hidden, as before)"
     ),
 }
 RECORDER_PART = f"the recorder (lerobot_tairnn/record.py: {', '.join(RECORDER_DATA_FUNCTIONS)})"
@@ -350,6 +360,7 @@ def make_env(cfg: RecordEnvConfig):
         distractors=cfg.distractors,
         action_dim=8,
         hide_tool_from_step=cfg.hide_tool_from_step,
+        hide_tool_until_step=cfg.hide_tool_until_step,
     )
 
 

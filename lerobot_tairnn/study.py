@@ -2,7 +2,7 @@
 
     python -m lerobot_tairnn.study [--output_dir outputs/study] [--demos 15 45 135] [--trials_per_area 10]
                                    [--training_seeds 1000 2000 3000] [--constant_query]
-                                   [--hide_tool_from_step N]
+                                   [--hide_tool_from_step N] [--hide_tool_windows N[-M] ...]
 
 For each demonstration count N, records N expert episodes (distractors `paper`, the same seed base, so the
 smaller datasets are prefixes of the larger ones), trains each model once on them with the quick configs
@@ -29,7 +29,9 @@ evaluation in the report.
 With `--hide_tool_from_step N`, every run is evaluated once more under `paper` with the frames leaving the
 tool out from control step N on (and, with `--constant_query`, every TAIRNN run with the constant query too):
 `<out>/<model>-<N>demos[-seed<S>]-paper-tool-hidden-<N>[-constant-query]/`, paired by trial in the report
-with the run's own evaluation and SARNN with TAIRNN.
+with the run's own evaluation and SARNN with TAIRNN. `--hide_tool_windows 0 0-20 20` does so once per window
+(N-M: hidden over steps N to M - 1, the tool back from step M; folders `...-tool-hidden-<N>-<M>`), and the
+report adds what each window costs each model, side by side (over the seeds, with several).
 
 With `--initial_areas cycle`, the recordings start their episodes in areas I-V in turn (the recorder's
 `--env.initial_areas=cycle`, 3 / 9 / 27 per area) instead of where each episode's seed draws them (15
@@ -50,7 +52,7 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_tairnn import demo, trial_stats
-from lerobot_tairnn.env_config import check_hide_tool_from_step
+from lerobot_tairnn.env_config import ToolHiddenWindow
 from lerobot_tairnn.evaluation_jobs import EvalJob, evaluation_complete
 from lerobot_tairnn.record import recorded_env_setting, simulation_mismatch
 from lerobot_tairnn.training_jobs import TrainJob, checkpoint_path, configured_seed, configured_steps
@@ -140,7 +142,7 @@ def adopt_demo_evaluation(
     seed: int,
     steps: int,
     policy_overrides: dict[str, Any] | None = None,
-    hide_tool_from_step: int | None = None,
+    tool_hidden: ToolHiddenWindow | None = None,
 ) -> bool:
     """Copy the demo's evaluation of `checkpoint` into `eval_dir` (without its saved frames) when it was made
     with the study's settings, so the study does not run it again. Returns whether it did."""
@@ -148,7 +150,7 @@ def adopt_demo_evaluation(
     options = {
         "save_frames": False,
         "policy_overrides": policy_overrides,
-        "hide_tool_from_step": hide_tool_from_step,
+        "tool_hidden": tool_hidden,
     }
     if evaluation_complete(eval_dir, *settings, **options):
         return False
@@ -343,28 +345,36 @@ def constant_query_sections(rows: list[dict], ablation_rows: list[dict], levels:
     return [*lines, ""]
 
 
+def run_key(r: dict) -> tuple:
+    """(model, demos, seed) of a report row, with "constant" added for a constant-query evaluation."""
+    key = (r["model"], r["demos"], r.get("seed"))
+    return key if r.get("query_position") is None else (*key, "constant")
+
+
+def in_view_tables(rows: list[dict], ablation_rows: list[dict]) -> dict[tuple, dict]:
+    """Every run's evaluation under `paper` with the tool in view, by `run_key` (`ablation_rows`: TAIRNN's
+    with the constant query)."""
+    tables = {run_key(r): r["table"] for r in rows if r["distractors"] == "paper"}
+    constant = [{**r, "query_position": "constant"} for r in ablation_rows if r["distractors"] == "paper"]
+    return tables | {run_key(r): r["table"] for r in constant}
+
+
 def hidden_tool_sections(
-    rows: list[dict], ablation_rows: list[dict], hidden_rows: list[dict], step: int | None
+    rows: list[dict], ablation_rows: list[dict], hidden_rows: list[dict], window: ToolHiddenWindow | None
 ) -> list[str]:
-    """The report's evaluations with the tool hidden from `step` (`hidden_rows`: the keys of `rows` and
-    query_position), each paired by trial with its run's own under `paper` (for the constant query: with
-    the run's constant-query evaluation in view when there is one), and TAIRNN with SARNN."""
-    if step is None or not hidden_rows:
+    """The report's evaluations with the tool hidden over `window` (the `hidden_rows` whose "tool_hidden" it
+    is: the keys of `rows`, query_position and tool_hidden), each paired by trial with its run's own under
+    `paper` (for the constant query: with the run's constant-query evaluation in view when there is one), and
+    TAIRNN with SARNN."""
+    hidden = {run_key(r): r["table"] for r in hidden_rows if r.get("tool_hidden") == window}
+    if window is None or not hidden:
         return []
-
-    def key(r: dict) -> tuple:
-        return (r["model"], r["demos"], r.get("seed"))
-
-    in_view = {key(r): r["table"] for r in rows if r["distractors"] == "paper"}
-    in_view |= {(*key(r), "constant"): r["table"] for r in ablation_rows if r["distractors"] == "paper"}
-    hidden = {
-        key(r) if r.get("query_position") is None else (*key(r), "constant"): r["table"] for r in hidden_rows
-    }
+    in_view = in_view_tables(rows, ablation_rows)
     labels = {"sarnn": "SARNN", "tairnn": "TAIRNN"}
     lines = [
-        f"## With the tool hidden from step {step}",
+        f"## With the tool hidden {window.phrase}",
         "",
-        f"Every run evaluated again under `paper` on the same trials, with {demo.hidden_tool_explanation(step)} "
+        f"Every run evaluated again under `paper` on the same trials, with {demo.hidden_tool_explanation(window)} "
         "Differences in min distance are paired by trial (mean ± SE; in how many trials the second came closer).",
         "",
         *table_head(
@@ -406,6 +416,68 @@ def hidden_tool_sections(
     return [*lines, ""]
 
 
+def hidden_window_sections(
+    rows: list[dict], ablation_rows: list[dict], hidden_rows: list[dict], windows: Sequence[ToolHiddenWindow]
+) -> list[str]:
+    """With several `windows`: what hiding the tool over each costs each run, side by side (hidden minus in
+    view, paired by trial), and with several seeds the mean ± SE over them of those differences."""
+    if len(windows) < 2:
+        return []
+    in_view = in_view_tables(rows, ablation_rows)
+    paired: dict[tuple, dict] = {}
+    for r in hidden_rows:
+        own = in_view.get(run_key(r))
+        if own is not None and (p := trial_stats.paired_by_trial(own, r["table"])) is not None:
+            paired[(*run_key(r), r["tool_hidden"])] = p
+    if not paired:
+        return []
+    runs = sorted({k[:-1] for k in paired}, key=lambda k: (k[1], k[0], len(k), k[2] or 0))
+    labels = {"sarnn": "SARNN", "tairnn": "TAIRNN"}
+
+    def label(run: tuple) -> str:
+        return labels[run[0]] + (", constant query" if len(run) > 3 else "")
+
+    columns = [f"Hidden {w.phrase}" for w in windows]
+    lines = [
+        "## What each window of hidden steps costs",
+        "",
+        "Every run's evaluation with the tool hidden over each window, minus its evaluation in view, in min "
+        "distance, paired by trial (mean ± SE; in how many trials the hidden run came closer). The sections above "
+        "give each window's evaluations in full.",
+        "",
+        *table_head("Model", "Demos", "Training seed", *columns),
+    ]
+    for run in runs:
+        cells = [trial_stats.format_paired(paired.get((*run, w))) for w in windows]
+        lines.append(f"| {label(run)} | {run[1]} | {run[2]} | " + " | ".join(cells) + " |")
+    pooled = sorted({(run[0], run[1], *run[3:]) for run in runs}, key=lambda k: (k[1], k[0], len(k)))
+    means = {
+        (group, w): [p["mean"] for k, p in paired.items() if (k[0], k[1], *k[3:-1]) == group and k[-1] == w]
+        for group in pooled
+        for w in windows
+    }
+    if any(len(d) > 1 for d in means.values()):
+        lines += [
+            "",
+            "Mean ± SE over the training seeds of those differences (how many seeds):",
+            "",
+            *table_head("Model", "Demos", *columns),
+        ]
+        for group in pooled:
+            cells = []
+            for w in windows:
+                d = means[(group, w)]
+                cells.append(
+                    f"{trial_stats.format_difference(trial_stats.mean_se(d))} mm ({len(d)})" if d else "—"
+                )
+            lines.append(
+                f"| {label((group[0], group[1], None, *group[2:]))} | {group[1]} | "
+                + " | ".join(cells)
+                + " |"
+            )
+    return [*lines, ""]
+
+
 def write_study_report(
     output_dir: Path,
     rows: list[dict],
@@ -416,13 +488,15 @@ def write_study_report(
 ) -> Path:
     """`<out>/report.md` from the evaluations in `rows` (dicts with model, demos, distractors, seed, table;
     several rows per model, count and level when the study trained several seeds), TAIRNN's evaluations
-    with a constant query in `ablation_rows` (the same keys) and the evaluations with the tool hidden from
-    `settings["hide_tool_from_step"]` in `hidden_rows` (the same keys and query_position)."""
+    with a constant query in `ablation_rows` (the same keys) and the evaluations with the tool hidden over
+    each of `settings["hide_tool_windows"]` in `hidden_rows` (the same keys, query_position and
+    tool_hidden)."""
     from lerobot_tairnn.figures import plot_data_efficiency
 
     output_dir = Path(output_dir)
     (output_dir / "figures").mkdir(parents=True, exist_ok=True)
     levels = [lv for lv in demo.DISTRACTOR_LEVELS if any(r["distractors"] == lv for r in rows)]
+    windows = tuple(settings.get("hide_tool_windows", ()))
     figure_paths = [
         plot_data_efficiency(rows, output_dir / "figures" / f"data_efficiency_{lv}.png", lv) for lv in levels
     ]
@@ -503,9 +577,12 @@ def write_study_report(
         "TAIRNN meets the target with: " + (", ".join(met) if met else "none of the runs") + ".",
         "",
         *constant_query_sections(rows, list(ablation_rows), levels),
-        *hidden_tool_sections(
-            rows, list(ablation_rows), list(hidden_rows), settings.get("hide_tool_from_step")
-        ),
+        *[
+            line
+            for window in windows
+            for line in hidden_tool_sections(rows, list(ablation_rows), list(hidden_rows), window)
+        ],
+        *hidden_window_sections(rows, list(ablation_rows), list(hidden_rows), windows),
         "## Stages",
         "",
         demo.stage_table(timer.stages, timer.ran),
@@ -531,10 +608,11 @@ def evaluation_name(
     distractors: str,
     seed: int | None = None,
     query_position: str | None = None,
-    hide_tool_from_step: int | None = None,
+    tool_hidden: ToolHiddenWindow | None = None,
 ) -> str:
-    """A run's evaluation folder: `run_name`, then `-tool-hidden-<N>` and `-constant-query` when they apply."""
-    hidden = "" if hide_tool_from_step is None else f"-tool-hidden-{hide_tool_from_step}"
+    """A run's evaluation folder: `run_name`, then `-tool-hidden-<N>[-<M>]` and `-constant-query` when they
+    apply."""
+    hidden = "" if tool_hidden is None else f"-tool-hidden-{tool_hidden.tag}"
     return run_name(model, demos, distractors, seed) + hidden + ("-constant-query" if query_position else "")
 
 
@@ -553,7 +631,7 @@ def run_study(
     training_seeds: Sequence[int] | None = None,
     train_flags: dict[str, Sequence[str]] | None = None,
     constant_query: bool = False,
-    hide_tool_from_step: int | None = None,
+    hide_tool_windows: Sequence[ToolHiddenWindow] = (),
     initial_areas: str = "random",
 ) -> Path:
     """The whole `make study` pipeline; returns the report path. `steps` is per evaluation trial; the
@@ -562,9 +640,9 @@ def run_study(
     `training_seeds` trains every model and count once per seed (default: the configs' own seed);
     `train_flags[model]` are lerobot-train flags added to that model's config (checked by
     `training_jobs.check_train_flags`); `constant_query` evaluates every TAIRNN run once more at every level
-    with `--policy.query_position=constant`; `hide_tool_from_step` evaluates every run (and with
-    `constant_query` every TAIRNN run's constant query) once more under `paper` with the tool hidden from
-    that step."""
+    with `--policy.query_position=constant`; each of `hide_tool_windows` evaluates every run (and with
+    `constant_query` every TAIRNN run's constant query) once more under `paper` with the tool hidden over its
+    steps."""
     train_flags = {m: tuple((train_flags or {}).get(m, ())) for m in demo.MODELS}
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
@@ -623,8 +701,7 @@ def run_study(
         evaluations, ablations, hidden = [], [], []
         queries = (None, "constant") if constant_query else (None,)
         evaluation_settings = [(q, lv, None) for q in queries for lv in levels]
-        if hide_tool_from_step is not None:
-            evaluation_settings += [(q, "paper", hide_tool_from_step) for q in queries]
+        evaluation_settings += [(q, "paper", window) for window in hide_tool_windows for q in queries]
         for query, lv, hide in evaluation_settings:
             for m, s in runs:
                 if query is not None and m != "tairnn":
@@ -638,7 +715,7 @@ def run_study(
                     steps,
                     batch_size=batch_size,
                     query_position=query,
-                    hide_tool_from_step=hide,
+                    tool_hidden=hide,
                 )
                 if reuse_demo and s is None:
                     if hide is not None:
@@ -660,7 +737,7 @@ def run_study(
                     )
                 row = {"model": m, "demos": n, "distractors": lv, "seed": config_seeds[m] if s is None else s}
                 if hide is not None:
-                    hidden.append(({**row, "query_position": query}, job))
+                    hidden.append(({**row, "query_position": query, "tool_hidden": hide}, job))
                 else:
                     (ablations if query else evaluations).append((row, job))
         eval_jobs = [job for _, job in evaluations + ablations + hidden]
@@ -680,7 +757,7 @@ def run_study(
         "steps": steps,
         "train_steps": train_steps,
         "train_flags": train_flags,
-        "hide_tool_from_step": hide_tool_from_step,
+        "hide_tool_windows": tuple(hide_tool_windows),
         "initial_areas": initial_areas,
     }
     report = write_study_report(output_dir, rows, timer, settings, ablation_rows, hidden_rows)
@@ -720,18 +797,10 @@ def main(argv: Sequence[str] | None = None) -> None:
         help="also evaluate every TAIRNN run at every level with its queries reading a constant position "
         "(--policy.query_position=constant), and report the difference paired by trial",
     )
-    parser.add_argument(
-        "--hide_tool_from_step",
-        type=int,
-        default=None,
-        metavar="N",
-        help="also evaluate every run under paper with the frames leaving the tool out from control step N on "
-        "(0: throughout), paired by trial in the report with its own evaluation and SARNN with TAIRNN",
-    )
     demo.add_run_arguments(parser)
     args = parser.parse_args(argv)
     try:
-        check_hide_tool_from_step(args.hide_tool_from_step, "--hide_tool_from_step")
+        hide_tool_windows = demo.tool_hidden_windows(args)
         train_flags = demo.model_train_flags(args)
     except ValueError as err:
         parser.error(str(err))
@@ -751,7 +820,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         args.training_seeds,
         train_flags,
         args.constant_query,
-        hide_tool_from_step=args.hide_tool_from_step,
+        hide_tool_windows=hide_tool_windows,
         initial_areas=args.initial_areas,
     )
     print(f"wrote {report}")

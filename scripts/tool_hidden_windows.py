@@ -9,11 +9,15 @@ minimum distance minus the in-view run's, trial by trial (mean ± SE; in how man
 
     python scripts/tool_hidden_windows.py outputs/demo/tairnn outputs/eval/tairnn-hidden-0-20 \
         outputs/eval/tairnn-hidden-20
+
+`make demo` / `make study ARGS="--hide_tool_windows 0 0-20 20"` make these evaluations for every run and put
+the same comparison in their reports.
 """
 
 import argparse
 from pathlib import Path
 
+from lerobot_tairnn.env_config import ToolHiddenWindow
 from lerobot_tairnn.trial_stats import (
     differing_run,
     format_mean_sd,
@@ -26,10 +30,8 @@ from lerobot_tairnn.trial_stats import (
 
 def hidden_steps(table: dict) -> str:
     """ "in view", "from step 20" or "steps 0-19": the control steps whose frames left the tool out."""
-    first, until = table.get("hide_tool_from_step"), table.get("hide_tool_until_step")
-    if first is None:
-        return "in view"
-    return f"from step {first}" if until is None else f"steps {first}-{until - 1}"
+    window = ToolHiddenWindow.of_table(table)
+    return "in view" if window is None else window.steps_text
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -18,6 +18,7 @@ from lerobot_tairnn.demo import (
     record_dataset,
     stage_table,
 )
+from lerobot_tairnn.env_config import ToolHiddenWindow
 from lerobot_tairnn.evaluate import build_table
 from lerobot_tairnn.predictive_rnn import cpu_has_native_bf16
 from lerobot_tairnn.record import recorder_sha256
@@ -50,7 +51,8 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
         "--train_flag=--policy.attention_loss_warmup_steps=1",
         "--tairnn_flag",
         "policy.future_pose_horizon=4",  # the config says 30
-        "--hide_tool_from_step=3",
+        "--hide_tool_windows",
+        "2-5",
         "--initial_areas=cycle",
     ]
     main(args)
@@ -72,15 +74,16 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
         "query_position": "constant"
     }
     assert json.loads((ablation / "table1.json").read_text())["overall"]["n"] == 5
-    # and all three once more with the tool hidden from step 3, paired by trial with their own evaluations
-    assert "With the tool hidden from step 3" in report and "TAIRNN, hidden minus in view" in report
+    # and all three once more with the tool hidden over steps 2-4, paired by trial with their own evaluations
+    assert "With the tool hidden over steps 2-4" in report and "TAIRNN, hidden minus in view" in report
     for name, overrides in (
         ("sarnn", {}),
         ("tairnn", {}),
         ("tairnn-constant-query", {"query_position": "constant"}),
     ):
-        run_info = json.loads((out / f"{name}-tool-hidden-3" / "run_info.json").read_text())
-        assert (run_info["hide_tool_from_step"], run_info["policy_overrides"]) == (3, overrides)
+        run_info = json.loads((out / f"{name}-tool-hidden-2-5" / "run_info.json").read_text())
+        window = (run_info["hide_tool_from_step"], run_info["hide_tool_until_step"])
+        assert (window, run_info["policy_overrides"]) == ((2, 5), overrides)
     assert json.loads((out / "sarnn" / "run_info.json").read_text())["hide_tool_from_step"] is None
     for model in ("sarnn", "tairnn"):
         table = json.loads((out / model / "table1.json").read_text())
@@ -288,7 +291,7 @@ def test_the_hidden_tool_section_pairs_each_model_with_its_evaluation_in_view():
         ("tairnn", None): _table("paper", [8.0, 10.0]),
         ("tairnn", "constant"): _table("paper", [9.0, 13.0]),
     }
-    text = "\n".join(hidden_tool_section(by_level, hidden, 0))
+    text = "\n".join(hidden_tool_section(by_level, hidden, ToolHiddenWindow(0)))
     assert "## With the tool hidden from step 0" in text and "`--env.hide_tool_from_step=0`" in text
     assert (
         "| SARNN | in view | 8.50 ± 4.95 |" in text
@@ -300,8 +303,18 @@ def test_the_hidden_tool_section_pairs_each_model_with_its_evaluation_in_view():
     assert (
         "- TAIRNN hidden, the constant query minus the paper's: +2.00 ± 1.00 mm (closer in 0 of 2)." in text
     )
-    assert hidden_tool_section(by_level, hidden, None) == [] and hidden_tool_section(by_level, {}, 0) == []
-    assert hidden_tool_dir_name("tairnn", 5, "constant") == "tairnn-constant-query-tool-hidden-5"
+    assert hidden_tool_section(by_level, hidden, None) == []
+    assert hidden_tool_section(by_level, {}, ToolHiddenWindow(0)) == []
+    window = "\n".join(hidden_tool_section(by_level, hidden, ToolHiddenWindow(0, 20)))
+    assert (
+        "## With the tool hidden over steps 0-19" in window and "| SARNN | hidden over steps 0-19 |" in window
+    )
+    assert "`--env.hide_tool_from_step=0 --env.hide_tool_until_step=20`" in window
+    assert (
+        hidden_tool_dir_name("tairnn", ToolHiddenWindow(5), "constant")
+        == "tairnn-constant-query-tool-hidden-5"
+    )
+    assert hidden_tool_dir_name("sarnn", ToolHiddenWindow(0, 20)) == "sarnn-tool-hidden-0-20"
 
 
 def test_the_constant_query_section_pairs_each_level_with_tairnns_own_evaluation():

@@ -7,6 +7,7 @@ import draccus
 import pytest
 from gym_forceps.hashes import code_sha256, constants_sha256, scene_sha256
 
+from lerobot_tairnn.env_config import ToolHiddenWindow
 from lerobot_tairnn.evaluate import ForcepsEvalConfig
 from lerobot_tairnn.evaluation_jobs import EvalJob, run_evaluation_jobs
 
@@ -96,18 +97,40 @@ def test_an_ablation_is_asked_for_by_flag_and_kept_apart_from_the_checkpoints_ow
 
 
 def test_an_evaluation_with_the_tool_hidden_is_kept_apart_from_the_checkpoints_own(tmp_path):
-    hidden = EvalJob(tmp_path / "ckpt", tmp_path / "sarnn-tool-hidden-0", "paper", 10, hide_tool_from_step=0)
+    from_start = ToolHiddenWindow(0)
+    hidden = EvalJob(tmp_path / "ckpt", tmp_path / "sarnn-tool-hidden-0", "paper", 10, tool_hidden=from_start)
     fake_evaluation(hidden)
     info = hidden.eval_dir / "run_info.json"
     info.write_text(json.dumps({**json.loads(info.read_text()), "hide_tool_from_step": 0}))
     assert hidden.finished()
     assert not EvalJob(hidden.checkpoint, hidden.eval_dir, "paper", 10).finished()
-    assert not EvalJob(hidden.checkpoint, hidden.eval_dir, "paper", 10, hide_tool_from_step=20).finished()
-    # An evaluation by hand that showed the tool again is not the jobs' hidden-to-the-end one.
+    later = ToolHiddenWindow(20)
+    assert not EvalJob(hidden.checkpoint, hidden.eval_dir, "paper", 10, tool_hidden=later).finished()
+    # One that showed the tool again from step 30 is not the hidden-to-the-end one, but the 0-30 window's.
     info.write_text(json.dumps({**json.loads(info.read_text()), "hide_tool_until_step": 30}))
     assert not hidden.finished()
-    command = EvalJob(hidden.checkpoint, tmp_path / "y", "paper", 1, hide_tool_from_step=0).command()
+    window = ToolHiddenWindow(0, 30)
+    assert EvalJob(hidden.checkpoint, hidden.eval_dir, "paper", 10, tool_hidden=window).finished()
+    command = EvalJob(hidden.checkpoint, tmp_path / "y", "paper", 1, tool_hidden=from_start).command()
     assert draccus.parse(ForcepsEvalConfig, args=command[1:]).env.hide_tool_from_step == 0
+    command = EvalJob(
+        hidden.checkpoint, tmp_path / "w", "paper", 1, tool_hidden=ToolHiddenWindow(10, 20)
+    ).command()
+    env = draccus.parse(ForcepsEvalConfig, args=command[1:]).env
+    assert (env.hide_tool_from_step, env.hide_tool_until_step) == (10, 20)
     assert "--env.hide_tool_from_step" not in " ".join(
         EvalJob(hidden.checkpoint, tmp_path / "x", "paper", 1).command()
     )
+
+
+def test_a_window_of_hidden_steps_reads_as_the_pipelines_flags_write_it():
+    assert ToolHiddenWindow.parse("20") == ToolHiddenWindow(20) and ToolHiddenWindow(20).tag == "20"
+    window = ToolHiddenWindow.parse("0-20")
+    assert (window.from_step, window.until_step, window.tag) == (0, 20, "0-20")
+    assert (window.steps_text, ToolHiddenWindow(20).steps_text) == ("steps 0-19", "from step 20")
+    assert window.env_flags() == ["--env.hide_tool_from_step=0", "--env.hide_tool_until_step=20"]
+    assert ToolHiddenWindow.of_table({"hide_tool_from_step": 0, "hide_tool_until_step": 20}) == window
+    assert ToolHiddenWindow.of_table({"hide_tool_from_step": None}) is None
+    for bad, reason in (("x", "not a window"), ("20-10", "must come after"), ("-5", "not a window")):
+        with pytest.raises(ValueError, match=reason):
+            ToolHiddenWindow.parse(bad)

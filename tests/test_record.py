@@ -310,23 +310,27 @@ def test_the_recorder_hash_follows_what_shapes_the_data(monkeypatch):
 
 def test_demonstrations_with_the_tool_hidden_keep_the_experts_states_and_actions(recorded, tmp_path):
     root = tmp_path / "hidden"
-    main(cli_args(root, 1, "--env.hide_tool_from_step=5"))
-    assert read_camera_info(root)["env"]["hide_tool_from_step"] == 5
+    main(cli_args(root, 1, "--env.hide_tool_from_step=5", "--env.hide_tool_until_step=9"))
+    env = read_camera_info(root)["env"]
+    assert (env["hide_tool_from_step"], env["hide_tool_until_step"]) == (5, 9)
     hidden, shown = LeRobotDataset(REPO_ID, root=root), LeRobotDataset(REPO_ID, root=recorded[0])
     for key in ("observation.state", "action"):
         np.testing.assert_array_equal(trajectories(hidden)[0][key], trajectories(shown)[0][key])
     # Pixels that differ by more than the video codec's noise from the recording with the tool in view:
-    # none before step 5, the tool's and its shadow's from then on.
+    # none before step 5, the tool's and its shadow's over steps 5-8, and once it is back at step 9 only the
+    # codec's residue of that change (44 pixels in the first frame back, then none).
     changed = [
         int(((hidden[i]["observation.image"] - shown[i]["observation.image"]).abs().amax(0) > 40 / 255).sum())
         for i in range(12)
     ]
-    assert max(changed[:5]) == 0 and min(changed[5:]) > 200, changed
+    assert max(changed[:5]) == 0 and min(changed[5:9]) > 200 and max(changed[9:]) < 100 and changed[-1] == 0, changed
     with pytest.raises(SystemExit) as err:
         main(cli_args(tmp_path / "bad", 1, "--env.hide_tool_from_step=-1"))
     assert str(err.value).startswith(
         "lerobot-tairnn-record: --env.hide_tool_from_step must be a control step >= 0"
     )
+    with pytest.raises(SystemExit, match="hide_tool_until_step=9 needs --env.hide_tool_from_step"):
+        main(cli_args(tmp_path / "bad", 1, "--env.hide_tool_until_step=9"))
     with pytest.raises(SystemExit, match=r"^lerobot-tairnn-record: `seed`: Couldn't parse 'x' into an int$"):
         main(cli_args(tmp_path / "bad", 1, "--seed=x"))
     assert not (tmp_path / "bad").exists()

@@ -11,6 +11,7 @@ import pytest
 from gym_forceps.hashes import code_sha256, constants_sha256, scene_sha256
 
 from lerobot_tairnn import training_jobs
+from lerobot_tairnn.env_config import ToolHiddenWindow
 from lerobot_tairnn.training_jobs import (
     TrainJob,
     check_train_flags,
@@ -459,7 +460,7 @@ def test_the_study_evaluates_every_tairnn_run_with_a_constant_query_when_asked(t
         tmp_path, monkeypatch, False, demos=(45,), training_seeds=(1000, 2000), levels=("paper", "strong")
     )
     assert captured["ablation_rows"] == [] and {q for *_, q in captured["evals"]} == {None}
-    assert captured["hidden_rows"] == [] and {j.hide_tool_from_step for j in captured["eval_jobs"]} == {None}
+    assert captured["hidden_rows"] == [] and {j.tool_hidden for j in captured["eval_jobs"]} == {None}
     _, _, rows, captured = fake_study(
         tmp_path,
         monkeypatch,
@@ -488,13 +489,14 @@ def test_the_study_evaluates_every_tairnn_run_with_a_constant_query_when_asked(t
 def test_the_study_evaluates_every_run_with_the_tool_hidden_when_asked(tmp_path, monkeypatch):
     # (the constant-query test checks that none are made unless asked)
     kwargs = {"training_seeds": (1000, 2000), "levels": ("none", "paper"), "constant_query": True}
+    from_start = ToolHiddenWindow(0)
     _, _, rows, captured = fake_study(
-        tmp_path, monkeypatch, False, demos=(45,), hide_tool_from_step=0, **kwargs
+        tmp_path, monkeypatch, False, demos=(45,), hide_tool_windows=(from_start,), **kwargs
     )
     hidden = [
         (j.eval_dir.name, j.distractors, j.query_position)
         for j in captured["eval_jobs"]
-        if j.hide_tool_from_step == 0
+        if j.tool_hidden == from_start
     ]
     assert hidden == [
         ("sarnn-45demos-paper-tool-hidden-0", "paper", None),
@@ -512,13 +514,18 @@ def test_the_study_evaluates_every_run_with_the_tool_hidden_when_asked(tmp_path,
         ("tairnn", 1000, "constant"),
         ("tairnn", 2000, "constant"),
     ]
-    assert captured["settings"]["hide_tool_from_step"] == 0
+    assert {r["tool_hidden"] for r in captured["hidden_rows"]} == {from_start}
+    assert captured["settings"]["hide_tool_windows"] == (from_start,)
     assert len(rows) == 8 and len(captured["ablation_rows"]) == 4  # the other evaluations are unchanged
     # Reusing make demo's run, its evaluations with the tool hidden are the ones offered for adoption.
-    _, _, _, captured = fake_study(tmp_path, monkeypatch, True, demos=(15,), hide_tool_from_step=5)
+    windows = (ToolHiddenWindow(5), ToolHiddenWindow(0, 20))
+    _, _, _, captured = fake_study(tmp_path, monkeypatch, True, demos=(15,), hide_tool_windows=windows)
     offered = {(Path(args[0]).name, Path(args[1]).name, args[-1]) for args in captured["adopted"]}
-    assert ("sarnn-tool-hidden-5", "sarnn-15demos-paper-tool-hidden-5", 5) in offered
+    assert ("sarnn-tool-hidden-5", "sarnn-15demos-paper-tool-hidden-5", windows[0]) in offered
+    assert ("tairnn-tool-hidden-0-20", "tairnn-15demos-paper-tool-hidden-0-20", windows[1]) in offered
     assert ("sarnn", "sarnn-15demos-paper", None) in offered
+    command = next(j for j in captured["eval_jobs"] if j.tool_hidden == windows[1]).command()
+    assert command[-2:] == ["--env.hide_tool_from_step=0", "--env.hide_tool_until_step=20"]
 
 
 def test_the_study_report_pairs_each_constant_query_evaluation_with_its_runs_own(tmp_path):
@@ -562,8 +569,11 @@ def test_the_study_report_pairs_each_constant_query_evaluation_with_its_runs_own
         {**row("tairnn", 1000, [5.0, 6.0, 7.0, 8.0, 12.0]), "query_position": None},
         {**row("tairnn", 1000, [5.0, 6.0, 7.0, 8.0, 12.0]), "query_position": "constant"},
     ]
+    from_start = ToolHiddenWindow(0)
+    hidden = [{**r, "tool_hidden": from_start} for r in hidden]
+    with_hidden = {**settings, "hide_tool_windows": (from_start,)}
     text = study.write_study_report(
-        tmp_path, rows, demo.StageTimer(tmp_path), {**settings, "hide_tool_from_step": 0}, ablation, hidden
+        tmp_path, rows, demo.StageTimer(tmp_path), with_hidden, ablation, hidden
     ).read_text()
     assert "## With the tool hidden from step 0" in text
     assert "| SARNN | 45 | 1000 | 100 % → 0 % | 12.00 ± 0.00 | +3.00 ± 0.00 mm (closer in 0 of 5) |" in text
@@ -575,7 +585,35 @@ def test_the_study_report_pairs_each_constant_query_evaluation_with_its_runs_own
     )
     assert "| 45 | 1000 | -4.40 ± 1.21 mm (closer in 4 of 5) | +0.00 ± 0.00 mm (closer in 0 of 5) |" in text
     assert "| 45 | 2000 |" not in text.split("## With the tool hidden")[1]  # no seed without hidden runs
-    assert "tool hidden" not in plain
+    assert "tool hidden" not in plain and "## What each window" not in text  # one window: no comparison
+    # Two windows: what each costs, run by run and over the seeds.
+    window = ToolHiddenWindow(0, 20)
+    hidden += [
+        {**row(m, s, [d] * 5), "query_position": None, "tool_hidden": window}
+        for m, s, d in (
+            ("sarnn", 1000, 10.0),
+            ("tairnn", 1000, 8.0),
+            ("sarnn", 2000, 11.0),
+            ("tairnn", 2000, 5.0),
+        )
+    ]
+    hidden.append({**row("sarnn", 2000, [13.0] * 5), "query_position": None, "tool_hidden": from_start})
+    both = {**settings, "hide_tool_windows": (from_start, window)}
+    text = study.write_study_report(
+        tmp_path, rows, demo.StageTimer(tmp_path), both, ablation, hidden
+    ).read_text()
+    assert "## With the tool hidden over steps 0-19" in text
+    assert "`--env.hide_tool_from_step=0 --env.hide_tool_until_step=20`" in text
+    costs = text.split("## What each window of hidden steps costs")[1]
+    assert "| Model | Demos | Training seed | Hidden from step 0 | Hidden over steps 0-19 |" in costs
+    assert (
+        "| SARNN | 45 | 2000 | +4.00 ± 0.00 mm (closer in 0 of 5) | +2.00 ± 0.00 mm (closer in 0 of 5) |"
+        in costs
+    )
+    assert "| TAIRNN | 45 | 2000 | — | +0.00 ± 0.00 mm (closer in 0 of 5) |" in costs
+    assert "| SARNN | 45 | +3.50 ± 0.50 mm (2) | +1.50 ± 0.50 mm (2) |" in costs
+    assert "| TAIRNN | 45 | +0.60 mm (1) | +0.50 ± 0.50 mm (2) |" in costs  # no SE from one seed
+    assert "| TAIRNN, constant query | 45 | -0.40 mm (1) | — |" in costs
 
 
 def test_the_study_command_passes_the_training_seeds(monkeypatch, tmp_path):
@@ -598,12 +636,15 @@ def test_the_study_command_passes_the_training_seeds(monkeypatch, tmp_path):
     assert captured["args"][-3] is None  # the configs' own seed
     assert captured["args"][-2] == {"sarnn": (), "tairnn": ("--policy.point_temperature=0.01",)}
     assert captured["args"][-1] is True
-    assert captured["kwargs"] == {"hide_tool_from_step": None, "initial_areas": "random"}
+    assert captured["kwargs"] == {"hide_tool_windows": (), "initial_areas": "random"}
     study.main(["--output_dir", str(tmp_path), "--hide_tool_from_step=0", "--initial_areas", "cycle"])
-    assert captured["kwargs"] == {"hide_tool_from_step": 0, "initial_areas": "cycle"}
+    assert captured["kwargs"] == {"hide_tool_windows": (ToolHiddenWindow(0),), "initial_areas": "cycle"}
+    study.main(["--output_dir", str(tmp_path), "--hide_tool_from_step=0", "--hide_tool_windows", "0", "0-20"])
+    assert captured["kwargs"]["hide_tool_windows"] == (ToolHiddenWindow(0), ToolHiddenWindow(0, 20))
     for bad in (
         "--sarnn_flag=--policy.point_temperature=0.01",
         "--hide_tool_from_step=-1",
+        "--hide_tool_windows=20-10",
         "--initial_areas=balanced",
     ):
         with pytest.raises(SystemExit):  # a usage error, before anything runs
