@@ -336,11 +336,7 @@ def constant_query_sections(rows: list[dict], ablation_rows: list[dict], levels:
             *table_head("Demos", *levels),
         ]
         for n in demos_list:
-            cells = []
-            for lv in levels:
-                d = several[(n, lv)]
-                difference = trial_stats.mean_se(d)
-                cells.append(f"{trial_stats.format_difference(difference)} mm ({len(d)})" if d else "—")
+            cells = [seed_mean_cell(several[(n, lv)]) for lv in levels]
             lines.append(f"| {n} | " + " | ".join(cells) + " |")
     return [*lines, ""]
 
@@ -357,6 +353,13 @@ def in_view_tables(rows: list[dict], ablation_rows: list[dict]) -> dict[tuple, d
     tables = {run_key(r): r["table"] for r in rows if r["distractors"] == "paper"}
     constant = [{**r, "query_position": "constant"} for r in ablation_rows if r["distractors"] == "paper"]
     return tables | {run_key(r): r["table"] for r in constant}
+
+
+def seed_mean_cell(differences: Sequence[float]) -> str:
+    """`"+0.40 ± 0.60 mm (2)"`: the mean ± SE of per-seed paired differences and how many seeds; "—" for none."""
+    if not differences:
+        return "—"
+    return f"{trial_stats.format_difference(trial_stats.mean_se(differences))} mm ({len(differences)})"
 
 
 def hidden_tool_sections(
@@ -424,19 +427,16 @@ def hidden_window_sections(
     if len(windows) < 2:
         return []
     in_view = in_view_tables(rows, ablation_rows)
-    paired: dict[tuple, dict] = {}
+    labels = {"sarnn": "SARNN", "tairnn": "TAIRNN"}
+    paired: dict[tuple, dict] = {}  # (model's label, demos, seed, window) -> hidden minus in view
     for r in hidden_rows:
         own = in_view.get(run_key(r))
         if own is not None and (p := trial_stats.paired_by_trial(own, r["table"])) is not None:
-            paired[(*run_key(r), r["tool_hidden"])] = p
+            label = labels[r["model"]] + ("" if r.get("query_position") is None else ", constant query")
+            paired[(label, r["demos"], r.get("seed"), r["tool_hidden"])] = p
     if not paired:
         return []
-    runs = sorted({k[:-1] for k in paired}, key=lambda k: (k[1], k[0], len(k), k[2] or 0))
-    labels = {"sarnn": "SARNN", "tairnn": "TAIRNN"}
-
-    def label(run: tuple) -> str:
-        return labels[run[0]] + (", constant query" if len(run) > 3 else "")
-
+    runs = sorted({k[:3] for k in paired}, key=lambda k: (k[1], k[0], k[2] or 0))
     columns = [f"Hidden {w.phrase}" for w in windows]
     lines = [
         "## What each window of hidden steps costs",
@@ -447,34 +447,26 @@ def hidden_window_sections(
         "",
         *table_head("Model", "Demos", "Training seed", *columns),
     ]
-    for run in runs:
-        cells = [trial_stats.format_paired(paired.get((*run, w))) for w in windows]
-        lines.append(f"| {label(run)} | {run[1]} | {run[2]} | " + " | ".join(cells) + " |")
-    pooled = sorted({(run[0], run[1], *run[3:]) for run in runs}, key=lambda k: (k[1], k[0], len(k)))
-    means = {
-        (group, w): [p["mean"] for k, p in paired.items() if (k[0], k[1], *k[3:-1]) == group and k[-1] == w]
-        for group in pooled
+    for label, n, seed in runs:
+        cells = [trial_stats.format_paired(paired.get((label, n, seed, w))) for w in windows]
+        lines.append(f"| {label} | {n} | {seed} | " + " | ".join(cells) + " |")
+    over_seeds = {
+        (label, n, w): [
+            p["mean"] for (lb, count, _, window), p in paired.items() if (lb, count, window) == (label, n, w)
+        ]
+        for label, n, _ in runs
         for w in windows
     }
-    if any(len(d) > 1 for d in means.values()):
+    if any(len(d) > 1 for d in over_seeds.values()):
         lines += [
             "",
             "Mean ± SE over the training seeds of those differences (how many seeds):",
             "",
             *table_head("Model", "Demos", *columns),
         ]
-        for group in pooled:
-            cells = []
-            for w in windows:
-                d = means[(group, w)]
-                cells.append(
-                    f"{trial_stats.format_difference(trial_stats.mean_se(d))} mm ({len(d)})" if d else "—"
-                )
-            lines.append(
-                f"| {label((group[0], group[1], None, *group[2:]))} | {group[1]} | "
-                + " | ".join(cells)
-                + " |"
-            )
+        for label, n in dict.fromkeys((label, n) for label, n, _ in runs):
+            cells = [seed_mean_cell(over_seeds[(label, n, w)]) for w in windows]
+            lines.append(f"| {label} | {n} | " + " | ".join(cells) + " |")
     return [*lines, ""]
 
 
