@@ -351,8 +351,9 @@ def in_view_tables(rows: list[dict], ablation_rows: list[dict]) -> dict[tuple, d
     """Every run's evaluation under `paper` with the tool in view, by `run_key` (`ablation_rows`: TAIRNN's
     with the constant query)."""
     tables = {run_key(r): r["table"] for r in rows if r["distractors"] == "paper"}
-    constant = [{**r, "query_position": "constant"} for r in ablation_rows if r["distractors"] == "paper"]
-    return tables | {run_key(r): r["table"] for r in constant}
+    return tables | {
+        (*run_key(r), "constant"): r["table"] for r in ablation_rows if r["distractors"] == "paper"
+    }
 
 
 def seed_mean_cell(differences: Sequence[float]) -> str:
@@ -373,7 +374,6 @@ def hidden_tool_sections(
     if window is None or not hidden:
         return []
     in_view = in_view_tables(rows, ablation_rows)
-    labels = {"sarnn": "SARNN", "tairnn": "TAIRNN"}
     lines = [
         f"## With the tool hidden {window.phrase}",
         "",
@@ -391,7 +391,7 @@ def hidden_tool_sections(
     ]
     for name in sorted(hidden, key=lambda k: (k[1], k[2] or 0, k[0], len(k))):
         table, own = hidden[name], in_view.get(name)
-        label = labels[name[0]] + (", constant query" if len(name) > 3 else "")
+        label = demo.HIDDEN_TOOL_RUNS[(name[0], "constant" if len(name) > 3 else None)]
         success = trial_stats.format_rate(own["overall"]["success_rate"]) if own else "—"
         paired = trial_stats.paired_by_trial(own, table) if own else None
         lines.append(
@@ -427,12 +427,11 @@ def hidden_window_sections(
     if len(windows) < 2:
         return []
     in_view = in_view_tables(rows, ablation_rows)
-    labels = {"sarnn": "SARNN", "tairnn": "TAIRNN"}
     paired: dict[tuple, dict] = {}  # (model's label, demos, seed, window) -> hidden minus in view
     for r in hidden_rows:
         own = in_view.get(run_key(r))
         if own is not None and (p := trial_stats.paired_by_trial(own, r["table"])) is not None:
-            label = labels[r["model"]] + ("" if r.get("query_position") is None else ", constant query")
+            label = demo.HIDDEN_TOOL_RUNS[(r["model"], r.get("query_position"))]
             paired[(label, r["demos"], r.get("seed"), r["tool_hidden"])] = p
     if not paired:
         return []
