@@ -1,13 +1,14 @@
 """What the tool's own pixels do to a policy's actions along the demonstrations, with no feedback.
 
-A closed-loop evaluation with the tool hidden (`--env.hide_tool_from_step=0`) mixes two things: what the missing
-pixels change in each action, and how the changed actions take the rollout to states the policy never saw. This
-script takes the second away. The recorder is deterministic and its expert acts on the state alone, so two
-recordings with the same seed, one made with `--env.hide_tool_from_step=0`, hold the same states and actions and
-differ only in the tool's pixels (checked). Each checkpoint runs along every demonstration twice, from the
-episode start with a zero recurrent state, as at evaluation (`select_action`, the episodes as the rows of one
-batch): once on the frames in view, once on the frames without the tool (as LeRobot decodes them from the
-recordings' video), the states being the recorded ones.
+A closed-loop evaluation with the tool hidden (`--env.hide_tool_from_step=0`) mixes two things: what the
+missing pixels change in each action, and how the changed actions take the rollout to states the policy never
+saw. This script takes the second away. The recorder is deterministic and its expert acts on the state alone,
+so two recordings with the same seed, one made with `--env.hide_tool_from_step=0` (or over a window of steps,
+adding `--env.hide_tool_until_step=M`), hold the same states and actions and differ only in the tool's pixels
+(checked). Each checkpoint runs along every demonstration twice, from the episode start with a zero recurrent
+state, as at evaluation (`select_action`, the episodes as the rows of one batch): once on the frames in view,
+once on the frames without the tool (as LeRobot decodes them from the recordings' video), the states being the
+recorded ones.
 Per model this prints, over the first `--steps` control steps (the approach takes 28-37):
 
 - how far the predicted next tool-tip position is from the demonstrated one, in view and hidden (mm);
@@ -18,7 +19,8 @@ Per model this prints, over the first `--steps` control steps (the approach take
   across it;
 - how far the attention points move (pixels of the 64x64 frame, mean over the k points);
 - those by stretch of steps, to show whether the change grows as the recurrent state carries the frames
-  without the tool.
+  without the tool; for a recording hidden over a window (or from a later step), also the steps before, inside
+  and after it, to show whether the change outlasts the window once the tool is back.
 
     lerobot-tairnn-record --dataset.repo_id=local/forceps15 --dataset.root=outputs/hidden15 \\
         --dataset.num_episodes=15 --seed=0 --env.hide_tool_from_step=0
@@ -27,7 +29,8 @@ Per model this prints, over the first `--steps` control steps (the approach take
         outputs/demo/train/tairnn/checkpoints/last/pretrained_model
 
 (add the recorder flags the in-view recording was made with, `--env.initial_areas=cycle` say: the script stops
-when the two recordings' settings differ in anything but the hidden tool).
+when the two recordings' settings differ in anything but the hidden tool). With `--env.hide_tool_until_step=20`
+beside `--env.hide_tool_from_step=0`, the hidden recording has the tool back from step 20.
 """
 
 import argparse
@@ -37,16 +40,19 @@ import numpy as np
 import torch
 
 from lerobot_tairnn.camera_info import read_camera_info
+from lerobot_tairnn.env_config import ToolHiddenWindow
 from lerobot_tairnn.evaluate import load_policy
 from lerobot_tairnn.record import stored_env_setting
 
 IMAGE_SIZE = 64  # attention points are fractions of the image; the policies see 64x64 frames
 STRETCHES = ((0, 10), (10, 20), (20, 40))  # control steps, half-open
 MIN_MOTION_MM = 0.5  # a demonstrated step shorter than this has no direction to measure progress along
+HIDE_TOOL_SETTINGS = ("hide_tool_from_step", "hide_tool_until_step")
 
 
-def check_pair(in_view_root: Path, hidden_root: Path) -> None:
-    """Stop unless the two recordings differ only in the tool being hidden from the first frame."""
+def check_pair(in_view_root: Path, hidden_root: Path) -> ToolHiddenWindow:
+    """The window of steps the `--hidden` recording leaves the tool out over; stop unless the two recordings
+    differ only in that."""
     infos = {}
     for name, root in (("--in_view", in_view_root), ("--hidden", hidden_root)):
         info = read_camera_info(root)
@@ -56,21 +62,39 @@ def check_pair(in_view_root: Path, hidden_root: Path) -> None:
     view, hidden = infos["--in_view"], infos["--hidden"]
     if stored_env_setting(view, "hide_tool_from_step") is not None:
         raise SystemExit(f"--in_view {in_view_root} was recorded with the tool hidden; pass one in view")
-    if stored_env_setting(hidden, "hide_tool_from_step") != 0:
+    if stored_env_setting(hidden, "hide_tool_from_step") is None:
         raise SystemExit(
-            f"--hidden {hidden_root} was not recorded with --env.hide_tool_from_step=0 "
-            f"(it has {stored_env_setting(hidden, 'hide_tool_from_step')})"
+            f"--hidden {hidden_root} was recorded with the tool in view: record it with "
+            "--env.hide_tool_from_step=N (and --env.hide_tool_until_step=M for a window)"
         )
+    window = ToolHiddenWindow(
+        stored_env_setting(hidden, "hide_tool_from_step"), stored_env_setting(hidden, "hide_tool_until_step")
+    )
     # a setting one recording predates reads as the value recordings had before it
-    keys = (set(view["env"]) | set(hidden["env"])) - {"hide_tool_from_step"}
+    keys = (set(view["env"]) | set(hidden["env"])) - set(HIDE_TOOL_SETTINGS)
     other = sorted(k for k in keys if stored_env_setting(view, k) != stored_env_setting(hidden, k))
     seeds = [[e["seed"] for e in info["recording"]["episodes"]] for info in (view, hidden)]
     if other or seeds[0] != seeds[1]:
         differs = ", ".join(other) if other else "the episodes' seeds"
         raise SystemExit(
             f"The recordings differ in {differs}: record --hidden with the in-view recording's --seed, "
-            "--dataset.num_episodes and env flags, adding only --env.hide_tool_from_step=0."
+            f"--dataset.num_episodes and env flags, adding only {' '.join(window.env_flags())}."
         )
+    return window
+
+
+def stretches(steps: int, window: ToolHiddenWindow) -> list[tuple[int, int]]:
+    """The stretches of control steps (half-open) to report: all of them, the fixed STRETCHES, and for a
+    window that does not start at step 0 or ends, the steps before, inside and after it."""
+    bounds = [(0, steps)] + [(a, min(b, steps)) for a, b in STRETCHES if a < steps]
+    if window.until_step is not None or window.from_step > 0:
+        until = steps if window.until_step is None else min(window.until_step, steps)
+        bounds += [(0, min(window.from_step, steps)), (window.from_step, until), (until, steps)]
+    unique = []
+    for first, end in bounds:
+        if first < end and (first, end) not in unique:
+            unique.append((first, end))
+    return unique
 
 
 def load_episodes(root: Path, repo_id: str, steps: int) -> dict[str, torch.Tensor]:
@@ -160,13 +184,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("checkpoints", nargs="+", help="pretrained_model folders (or Hub ids)")
     parser.add_argument("--in_view", type=Path, required=True, help="the recording with the tool in view")
     parser.add_argument(
-        "--hidden", type=Path, required=True, help="the same recording, tool hidden from step 0"
+        "--hidden",
+        type=Path,
+        required=True,
+        help="the same recording, the tool hidden from a step on or over a window of steps",
     )
     parser.add_argument("--repo_id", default="local/forceps15")
     parser.add_argument("--steps", type=int, default=40, help="control steps from each episode's start")
     args = parser.parse_args(argv)
 
-    check_pair(args.in_view, args.hidden)
+    window = check_pair(args.in_view, args.hidden)
     view_episodes = load_episodes(args.in_view, args.repo_id, args.steps)
     hidden_episodes = load_episodes(args.hidden, args.repo_id, args.steps)
     for key in ("observation.state", "action"):
@@ -174,7 +201,8 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(f"The recordings' {key} differ: they are not the same demonstrations")
     n = view_episodes["action"].shape[0]
     print(
-        f"{n} demonstrations, steps 0-{args.steps - 1}; hidden minus in view, means over episodes and steps"
+        f"{n} demonstrations, steps 0-{args.steps - 1}, the tool hidden {window.phrase}; hidden minus in view, "
+        "means over episodes and steps"
     )
     print(
         "| Run | Steps | Error in view / hidden [mm] | Demonstrated step [mm] | Progress in view / hidden [mm] "
@@ -184,8 +212,7 @@ def main(argv: list[str] | None = None) -> None:
     for path in args.checkpoints:
         view = rollout(path, view_episodes)
         hidden = rollout(path, hidden_episodes)
-        stretches = [(0, args.steps)] + [(a, min(b, args.steps)) for a, b in STRETCHES if a < args.steps]
-        for first, end in stretches:
+        for first, end in stretches(args.steps, window):
             e = effect(view, hidden, view_episodes, slice(first, end))
             print(
                 f"| {run_label(path)} | {first}-{end - 1} | {e['error_in_view_mm']:.2f} / "

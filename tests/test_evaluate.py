@@ -689,6 +689,39 @@ def test_open_loop_tool_effect_splits_the_change_along_and_across_the_demonstrat
     assert e["point_shift_px"] == pytest.approx(5.0)
 
 
+def test_open_loop_tool_effect_takes_a_recording_hidden_over_a_window(load_script, tmp_path):
+    import json
+
+    script = load_script("open_loop_tool_effect")
+    episodes = [{"seed": 11}, {"seed": 12}]
+
+    def recording(name, **env):
+        root = tmp_path / name
+        (root / "meta").mkdir(parents=True)
+        info = {"env": {"distractors": "paper", **env}, "recording": {"episodes": episodes}}
+        (root / "meta" / "camera_info.json").write_text(json.dumps(info))
+        return root
+
+    view = recording("view")
+    window = script.check_pair(view, recording("window", hide_tool_from_step=0, hide_tool_until_step=20))
+    assert (window.from_step, window.until_step) == (0, 20)
+    # the steps inside the window and after it come after the fixed stretches, none twice
+    assert script.stretches(40, window) == [(0, 40), (0, 10), (10, 20), (20, 40), (0, 20)]
+    late = script.check_pair(view, recording("late", hide_tool_from_step=20))
+    assert script.stretches(30, late) == [(0, 30), (0, 10), (10, 20), (20, 30), (0, 20)]
+    # hidden from the first frame on: the fixed stretches only
+    assert script.stretches(12, script.check_pair(view, recording("all", hide_tool_from_step=0))) == [
+        (0, 12),
+        (0, 10),
+        (10, 12),
+    ]
+    with pytest.raises(SystemExit, match="recorded with the tool in view"):
+        script.check_pair(view, view)
+    other = recording("other", hide_tool_from_step=0, hide_tool_until_step=20, distractors="strong")
+    with pytest.raises(SystemExit, match="differ in distractors.*--env.hide_tool_until_step=20"):
+        script.check_pair(view, other)
+
+
 def test_attention_tool_window_fits_the_points_to_the_tool_over_the_chosen_steps(
     load_script, tmp_path, capsys
 ):

@@ -323,7 +323,9 @@ def test_demonstrations_with_the_tool_hidden_keep_the_experts_states_and_actions
         int(((hidden[i]["observation.image"] - shown[i]["observation.image"]).abs().amax(0) > 40 / 255).sum())
         for i in range(12)
     ]
-    assert max(changed[:5]) == 0 and min(changed[5:9]) > 200 and max(changed[9:]) < 100 and changed[-1] == 0, changed
+    assert (
+        max(changed[:5]) == 0 and min(changed[5:9]) > 200 and max(changed[9:]) < 100 and changed[-1] == 0
+    ), changed
     with pytest.raises(SystemExit) as err:
         main(cli_args(tmp_path / "bad", 1, "--env.hide_tool_from_step=-1"))
     assert str(err.value).startswith(

@@ -302,5 +302,5 @@ def test_open_loop_tool_effect_runs_a_checkpoint_along_both_recordings(
     assert error_in_view > 0 and error_hidden > 0
     # the tool's pixels reach the action even after four training steps, and move the attention points
     assert 0 < change < 50 and float(rows[0][-1].rstrip(" |")) > 0
-    with pytest.raises(SystemExit, match="not recorded with --env.hide_tool_from_step=0"):
+    with pytest.raises(SystemExit, match="recorded with the tool in view"):
         script.main([checkpoint, "--in_view", str(root), "--hidden", str(root), f"--repo_id={repo_id}"])
