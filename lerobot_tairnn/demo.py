@@ -23,7 +23,8 @@ Stages (each is reused when its output is already complete, unless --force):
                 the tool out from control step N on -> <out>/<model>-tool-hidden-<N>/,
                 <out>/tairnn-constant-query-tool-hidden-<N>/: what each does when only the robot's own
                 position says where the tool is. --hide_tool_windows 0 0-20 20 does so once per window
-                (N-M: hidden over steps N to M - 1 only) -> <out>/<model>-tool-hidden-<N>[-<M>]/.
+                (N-M: hidden over steps N to M - 1 only) -> <out>/<model>-tool-hidden-<N>[-<M>]/, and
+                the report sets what each window costs each model side by side.
     4. figures  Figs. 5-8 and rollout videos -> <out>/figures/
     5. report   <out>/report.md: Table I beside the paper's numbers, success rates, figures, the
                 disturbance comparison, the machine, the date and the wall time of every stage.
@@ -579,25 +580,52 @@ def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) 
         for level in DISTRACTOR_LEVELS
         if (path := output_dir / constant_query_dir_name(level) / "table1.json").is_file()
     }
-    hidden_sections = []
-    for window in settings.get("hide_tool_windows", ()):
-        hidden = {}
-        for model, query_position in HIDDEN_TOOL_RUNS:
-            path = output_dir / hidden_tool_dir_name(model, window, query_position) / "table1.json"
-            if path.is_file():
-                hidden[(model, query_position)] = load_json(path)
-        hidden_sections += hidden_tool_section(by_level, hidden, window)
-    train_info = []
+    train_info, training_seeds = [], {}
     for model in MODELS:
         cfg_path = checkpoint_path(output_dir / "train" / model) / "train_config.json"
         if cfg_path.is_file():
             cfg = load_json(cfg_path)
+            training_seeds[model] = cfg.get("seed")
             flags = settings.get("train_flags", {}).get(model)
             train_info.append(
                 f"- {model.upper()}: {cfg.get('steps')} steps, batch size {cfg.get('batch_size')}, "
                 f"checkpoint `{checkpoint_path(output_dir / 'train' / model).relative_to(output_dir)}`"
                 + (f", lerobot-train flags beyond the config: `{' '.join(flags)}`" if flags else "")
             )
+    windows = tuple(settings.get("hide_tool_windows", ()))
+    hidden_sections, hidden_rows = [], []
+    for window in windows:
+        hidden = {}
+        for model, query_position in HIDDEN_TOOL_RUNS:
+            path = output_dir / hidden_tool_dir_name(model, window, query_position) / "table1.json"
+            if path.is_file():
+                hidden[(model, query_position)] = load_json(path)
+                hidden_rows.append(
+                    {
+                        "model": model,
+                        "table": hidden[(model, query_position)],
+                        "query_position": query_position,
+                    }
+                    | {"tool_hidden": window}
+                )
+        hidden_sections += hidden_tool_section(by_level, hidden, window)
+    if len(windows) > 1:
+        # the study's side-by-side table, for this one run per model
+        from lerobot_tairnn.study import hidden_window_sections
+
+        def report_row(model: str, table: dict, **keys) -> dict:
+            run = {
+                "demos": settings["num_episodes"],
+                "distractors": "paper",
+                "seed": training_seeds.get(model),
+            }
+            return run | keys | {"model": model, "table": table}
+
+        in_view = [report_row(model, table) for model, table in tables.items()]
+        ablation = [report_row("tairnn", constant["paper"])] if "paper" in constant else []
+        hidden_sections += hidden_window_sections(
+            in_view, ablation, [report_row(**r) for r in hidden_rows], windows
+        )
     n = settings["trials_per_area"]
     lines = [
         "# TAIRNN vs SARNN on the simulated forceps approach task",

@@ -448,7 +448,7 @@ def hidden_window_sections(
     ]
     for label, n, seed in runs:
         cells = [trial_stats.format_paired(paired.get((label, n, seed, w))) for w in windows]
-        lines.append(f"| {label} | {n} | {seed} | " + " | ".join(cells) + " |")
+        lines.append(f"| {label} | {n} | {'—' if seed is None else seed} | " + " | ".join(cells) + " |")
     over_seeds = {
         (label, n, w): [
             p["mean"] for (lb, count, _, window), p in paired.items() if (lb, count, window) == (label, n, w)

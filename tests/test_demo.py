@@ -10,6 +10,7 @@ from gym_forceps.hashes import code_sha256, constants_sha256, scene_sha256
 
 from lerobot_tairnn.camera_info import write_camera_info
 from lerobot_tairnn.demo import (
+    StageTimer,
     constant_query_dir_name,
     constant_query_section,
     hidden_tool_dir_name,
@@ -17,11 +18,13 @@ from lerobot_tairnn.demo import (
     main,
     record_dataset,
     stage_table,
+    write_report,
 )
 from lerobot_tairnn.env_config import ToolHiddenWindow
 from lerobot_tairnn.evaluate import build_table
 from lerobot_tairnn.predictive_rnn import cpu_has_native_bf16
 from lerobot_tairnn.record import recorder_sha256
+from lerobot_tairnn.training_jobs import checkpoint_path
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
@@ -315,6 +318,42 @@ def test_the_hidden_tool_section_pairs_each_model_with_its_evaluation_in_view():
         == "tairnn-constant-query-tool-hidden-5"
     )
     assert hidden_tool_dir_name("sarnn", ToolHiddenWindow(0, 20)) == "sarnn-tool-hidden-0-20"
+
+
+def test_the_report_sets_what_each_window_of_hidden_steps_costs_side_by_side(tmp_path):
+    from_start, window = ToolHiddenWindow(0), ToolHiddenWindow(0, 20)
+
+    def save(name: str, distances: list[float]) -> None:
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "table1.json").write_text(json.dumps(_table("paper", distances)))
+
+    save("sarnn", [5.0, 12.0])
+    save("tairnn", [4.0, 6.0])
+    save("tairnn-constant-query", [4.0, 8.0])
+    save("sarnn-tool-hidden-0", [15.0, 22.0])
+    save("tairnn-tool-hidden-0", [8.0, 10.0])
+    save("tairnn-constant-query-tool-hidden-0", [9.0, 13.0])
+    save("sarnn-tool-hidden-0-20", [4.0, 11.0])  # no TAIRNN evaluations over this window
+    for model, seed in (("sarnn", 1000), ("tairnn", 2000)):
+        config = checkpoint_path(tmp_path / "train" / model) / "train_config.json"
+        config.parent.mkdir(parents=True)
+        config.write_text(json.dumps({"seed": seed, "steps": 5, "batch_size": 2}))
+    settings = {"num_episodes": 15, "data_root": str(tmp_path / "data"), "trials_per_area": 2, "steps": 100}
+    settings |= {"seed": 0, "hide_tool_windows": (from_start, window)}
+    text = write_report(tmp_path, StageTimer(tmp_path), settings).read_text()
+    assert "## With the tool hidden from step 0" in text and "## With the tool hidden over steps 0-19" in text
+    costs = text.split("## What each window of hidden steps costs")[1].split("\n## ")[0]
+    assert "| Model | Demos | Training seed | Hidden from step 0 | Hidden over steps 0-19 |" in costs
+    assert (
+        "| SARNN | 15 | 1000 | +10.00 ± 0.00 mm (closer in 0 of 2) | -1.00 ± 0.00 mm (closer in 2 of 2) |"
+        in costs
+    )
+    assert "| TAIRNN | 15 | 2000 | +4.00 ± 0.00 mm (closer in 0 of 2) | — |" in costs
+    # the constant query hidden, against its own evaluation in view
+    assert "| TAIRNN, constant query | 15 | 2000 | +5.00 ± 0.00 mm (closer in 0 of 2) | — |" in costs
+    assert "over the training seeds" not in costs  # one run per model
+    settings["hide_tool_windows"] = (from_start,)
+    assert "## What each window" not in write_report(tmp_path, StageTimer(tmp_path), settings).read_text()
 
 
 def test_the_constant_query_section_pairs_each_level_with_tairnns_own_evaluation():
