@@ -600,14 +600,8 @@ def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) 
             path = output_dir / hidden_tool_dir_name(model, window, query_position) / "table1.json"
             if path.is_file():
                 hidden[(model, query_position)] = load_json(path)
-                hidden_rows.append(
-                    {
-                        "model": model,
-                        "table": hidden[(model, query_position)],
-                        "query_position": query_position,
-                    }
-                    | {"tool_hidden": window}
-                )
+                run = {"model": model, "query_position": query_position, "tool_hidden": window}
+                hidden_rows.append(run | {"table": hidden[(model, query_position)]})
         hidden_sections += hidden_tool_section(by_level, hidden, window)
     if len(windows) > 1:
         # the study's side-by-side table, for this one run per model
