@@ -84,8 +84,9 @@ def check_pair(in_view_root: Path, hidden_root: Path) -> ToolHiddenWindow:
 
 
 def stretches(steps: int, window: ToolHiddenWindow) -> list[tuple[int, int]]:
-    """The stretches of control steps (half-open) to report: all of them, the fixed STRETCHES, and for a
-    window that does not start at step 0 or ends, the steps before, inside and after it."""
+    """The stretches of control steps (half-open) to report: all of them, the fixed STRETCHES and, for a
+    window that starts after step 0 or has the tool back before the end, the steps before, inside and after
+    it."""
     bounds = [(0, steps)] + [(a, min(b, steps)) for a, b in STRETCHES if a < steps]
     if window.until_step is not None or window.from_step > 0:
         until = steps if window.until_step is None else min(window.until_step, steps)
