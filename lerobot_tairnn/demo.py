@@ -593,33 +593,29 @@ def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) 
                 + (f", lerobot-train flags beyond the config: `{' '.join(flags)}`" if flags else "")
             )
     windows = tuple(settings.get("hide_tool_windows", ()))
+
+    def report_row(model: str, table: dict, **keys) -> dict:
+        """An evaluation as a row of the study's report tables (this one run per model)."""
+        run = {"demos": settings["num_episodes"], "distractors": "paper", "seed": training_seeds.get(model)}
+        return run | keys | {"model": model, "table": table}
+
     hidden_sections, hidden_rows = [], []
     for window in windows:
         hidden = {}
         for model, query_position in HIDDEN_TOOL_RUNS:
             path = output_dir / hidden_tool_dir_name(model, window, query_position) / "table1.json"
             if path.is_file():
-                hidden[(model, query_position)] = load_json(path)
-                run = {"model": model, "query_position": query_position, "tool_hidden": window}
-                hidden_rows.append(run | {"table": hidden[(model, query_position)]})
+                hidden[(model, query_position)] = table = load_json(path)
+                hidden_rows.append(
+                    report_row(model, table, query_position=query_position, tool_hidden=window)
+                )
         hidden_sections += hidden_tool_section(by_level, hidden, window)
     if len(windows) > 1:
-        # the study's side-by-side table, for this one run per model
-        from lerobot_tairnn.study import hidden_window_sections
-
-        def report_row(model: str, table: dict, **keys) -> dict:
-            run = {
-                "demos": settings["num_episodes"],
-                "distractors": "paper",
-                "seed": training_seeds.get(model),
-            }
-            return run | keys | {"model": model, "table": table}
+        from lerobot_tairnn.study import hidden_window_sections  # the study imports this module
 
         in_view = [report_row(model, table) for model, table in tables.items()]
         ablation = [report_row("tairnn", constant["paper"])] if "paper" in constant else []
-        hidden_sections += hidden_window_sections(
-            in_view, ablation, [report_row(**r) for r in hidden_rows], windows
-        )
+        hidden_sections += hidden_window_sections(in_view, ablation, hidden_rows, windows)
     n = settings["trials_per_area"]
     lines = [
         "# TAIRNN vs SARNN on the simulated forceps approach task",

@@ -66,7 +66,8 @@ class ToolHiddenWindow:
 
     @classmethod
     def of_table(cls, table: dict) -> "ToolHiddenWindow | None":
-        """The window an evaluation's table1.json or run_info.json was made with; None: the tool in view."""
+        """The window an evaluation's table1.json or run_info.json, or a recording's camera_info.json "env",
+        was made with; None: the tool in view."""
         step = table.get("hide_tool_from_step")
         return None if step is None else cls(step, table.get("hide_tool_until_step"))
 

@@ -60,16 +60,14 @@ def check_pair(in_view_root: Path, hidden_root: Path) -> ToolHiddenWindow:
             raise SystemExit(f"{name} {root}: no meta/camera_info.json; pass lerobot-tairnn-record datasets")
         infos[name] = info
     view, hidden = infos["--in_view"], infos["--hidden"]
-    if stored_env_setting(view, "hide_tool_from_step") is not None:
+    if ToolHiddenWindow.of_table(view["env"]) is not None:
         raise SystemExit(f"--in_view {in_view_root} was recorded with the tool hidden; pass one in view")
-    if stored_env_setting(hidden, "hide_tool_from_step") is None:
+    window = ToolHiddenWindow.of_table(hidden["env"])
+    if window is None:
         raise SystemExit(
             f"--hidden {hidden_root} was recorded with the tool in view: record it with "
             "--env.hide_tool_from_step=N (and --env.hide_tool_until_step=M for a window)"
         )
-    window = ToolHiddenWindow(
-        stored_env_setting(hidden, "hide_tool_from_step"), stored_env_setting(hidden, "hide_tool_until_step")
-    )
     # a setting one recording predates reads as the value recordings had before it
     keys = (set(view["env"]) | set(hidden["env"])) - set(HIDE_TOOL_SETTINGS)
     other = sorted(k for k in keys if stored_env_setting(view, k) != stored_env_setting(hidden, k))
@@ -91,11 +89,7 @@ def stretches(steps: int, window: ToolHiddenWindow) -> list[tuple[int, int]]:
     if window.until_step is not None or window.from_step > 0:
         until = steps if window.until_step is None else min(window.until_step, steps)
         bounds += [(0, min(window.from_step, steps)), (window.from_step, until), (until, steps)]
-    unique = []
-    for first, end in bounds:
-        if first < end and (first, end) not in unique:
-            unique.append((first, end))
-    return unique
+    return list(dict.fromkeys((first, end) for first, end in bounds if first < end))
 
 
 def load_episodes(root: Path, repo_id: str, steps: int) -> dict[str, torch.Tensor]:
