@@ -38,6 +38,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 from gym_forceps.expert import APPROACH_STEPS, ScriptedExpert, validate_approach_steps
 from gym_forceps.tasks import TASK_DESCRIPTIONS
@@ -622,10 +623,14 @@ def check_compatible(root: Path, cfg: RecordConfig) -> None:
 
 
 class InterruptGuard:
-    """Turns SIGINT and SIGTERM into KeyboardInterrupt, held back while an episode is being written.
+    """Turns SIGINT and SIGTERM into a KeyboardInterrupt raised where the recorder checks for it.
 
-    Inside `critical()` a signal only marks itself pending and is raised on leaving, so Ctrl-C or a job
-    scheduler's SIGTERM never stops `save_episode()` / `finalize()` half way.
+    The handler only marks the signal pending; `check()` raises it. The recorder checks at every env step
+    (`StopOnSignal`) and on leaving `critical()`, so Ctrl-C or a job scheduler's SIGTERM never stops
+    `save_episode()` / `finalize()` half way. Raising from the handler itself lands wherever the main
+    thread is, and inside a finalizer (a replaced dataset's, say) Python prints "Exception ignored" and
+    goes on: the recorder then recorded every episode left. A second signal outside `critical()` raises at
+    once, for a recorder stuck where it never checks.
     """
 
     def __init__(self):
@@ -634,10 +639,15 @@ class InterruptGuard:
         self._previous = {}
 
     def _handler(self, signum, frame):
-        if self._in_critical:
-            self._pending = signum
-        else:
-            raise KeyboardInterrupt(f"signal {signum}")
+        already_pending = self._pending is not None
+        self._pending = signum
+        if already_pending:
+            self.check()
+
+    def check(self) -> None:
+        """Raise the pending signal as KeyboardInterrupt, unless an episode is being written."""
+        if self._pending is not None and not self._in_critical:
+            raise KeyboardInterrupt(f"signal {self._pending}")
 
     def __enter__(self):
         with contextlib.suppress(ValueError):  # not the main thread: leave signals alone
@@ -657,8 +667,19 @@ class InterruptGuard:
             yield
         finally:
             self._in_critical = False
-        if self._pending is not None:
-            raise KeyboardInterrupt(f"signal {self._pending}")
+        self.check()
+
+
+class StopOnSignal(gym.Wrapper):
+    """The env, with `guard.check()` before every step: where a signal stops the episode in progress."""
+
+    def __init__(self, env: gym.Env, guard: InterruptGuard):
+        super().__init__(env)
+        self.guard = guard
+
+    def step(self, action):
+        self.guard.check()
+        return self.env.step(action)
 
 
 def record(cfg: RecordConfig) -> Path:
@@ -689,7 +710,8 @@ def record(cfg: RecordConfig) -> Path:
         check_root_for_create(root)
         ds = None
 
-    env = make_env(cfg.env)
+    guard = InterruptGuard()
+    env = StopOnSignal(make_env(cfg.env), guard)
     if ds is None:
         from gym_forceps.hashes import simulation_hashes
 
@@ -722,7 +744,7 @@ def record(cfg: RecordConfig) -> Path:
     bar = tqdm(total=cfg.dataset.num_episodes, initial=min(start, cfg.dataset.num_episodes), unit="episode")
     bar.set_postfix(frames=ds.meta.total_frames)
     try:
-        with InterruptGuard() as guard:
+        with guard:
             for episode_index in range(start, cfg.dataset.num_episodes):
                 frames, seed, skipped = _successful_episode(
                     env, cfg, episode_index, bar, ds.meta.total_frames

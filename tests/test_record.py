@@ -413,7 +413,7 @@ def test_ctrl_c_keeps_saved_episodes(tmp_path):
     proc.send_signal(signal.SIGINT)
     try:
         output, _ = proc.communicate(timeout=60)
-    except subprocess.TimeoutExpired:  # seen once in about fifty runs of the suite, 2026-12-24
+    except subprocess.TimeoutExpired:  # twice in about fifty runs while the handler raised (test below)
         proc.send_signal(signal.SIGABRT)
         output, _ = proc.communicate(timeout=30)
         pytest.fail(f"the recorder did not stop within 60 s of SIGINT; its threads:\n{output[-8000:]}")
@@ -422,6 +422,36 @@ def test_ctrl_c_keeps_saved_episodes(tmp_path):
     ds = LeRobotDataset(REPO_ID, root=root)
     assert 1 <= ds.num_episodes < requested
     assert repair_dataset(root) == []  # a graceful stop leaves nothing to repair
+
+
+def test_a_signal_inside_a_finalizer_still_stops_the_recorder():
+    """The once-in-fifty hang of the test above: a signal that lands while a finalizer runs (a replaced
+    dataset's, say) must not be lost, as a KeyboardInterrupt raised inside one is ("Exception ignored")."""
+    from lerobot_tairnn.record import InterruptGuard
+
+    class SignalledWhileFinalized:
+        def __del__(self):
+            signal_self()  # the handler runs inside the finalizer
+
+    def signal_self():
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.01)
+
+    with InterruptGuard() as guard:
+        SignalledWhileFinalized()  # dropped at once: its finalizer runs and takes the signal
+        with pytest.raises(KeyboardInterrupt, match="signal 2"):
+            guard.check()
+    written = False
+    with InterruptGuard() as guard, pytest.raises(KeyboardInterrupt):
+        with guard.critical():
+            signal_self()
+            guard.check()  # held back while the episode is written...
+            written = True
+    assert written  # ...and raised on leaving
+    with InterruptGuard() as guard:
+        signal_self()  # pending, for the next check
+        with pytest.raises(KeyboardInterrupt):
+            signal_self()  # a second signal raises at once, for a recorder stuck where it never checks
 
 
 def test_repair_after_kill_inside_save_episode(recorded, tmp_path):
