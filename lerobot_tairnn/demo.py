@@ -6,7 +6,8 @@
 Stages (each is reused when its output is already complete, unless --force):
     1. record   the default 15-episode dataset (lerobot-tairnn-record) -> <out>/data
                 (a partial dataset is completed with --resume=true; --initial_areas cycle starts the
-                episodes in areas I-V in turn instead of where each seed draws them)
+                episodes in areas I-V in turn instead of where each seed draws them; --recording_seed R
+                draws other demonstrations than --seed, which the evaluation trials keep)
     2. train    SARNN and TAIRNN with the stock lerobot-train and configs/train_<model>_quick.json
                 (plus any --<model>_flag and --train_flag, passed on to that model's lerobot-train),
        + eval   side by side with one core each -> <out>/train/<model>, output in <out>/train/<model>.log
@@ -49,7 +50,12 @@ from typing import Any
 from lerobot_tairnn import trial_stats
 from lerobot_tairnn.env_config import ToolHiddenWindow
 from lerobot_tairnn.evaluation_jobs import EvalJob
-from lerobot_tairnn.record import INITIAL_AREA_MODES, recorded_env_setting, simulation_mismatch
+from lerobot_tairnn.record import (
+    INITIAL_AREA_MODES,
+    recorded_env_setting,
+    recorded_seed,
+    simulation_mismatch,
+)
 from lerobot_tairnn.training_jobs import (
     TrainJob,
     check_train_flags,
@@ -165,8 +171,8 @@ def record_dataset(
     repo_id: str | None = None,
     initial_areas: str = "random",
 ) -> str:
-    """Record `num_episodes` expert demonstrations at `root` (`initial_areas`: the recorder's
-    `--env.initial_areas`); complete a partial dataset, reuse a full one."""
+    """Record `num_episodes` expert demonstrations at `root` with the recorder's `--seed=seed` (`initial_areas`:
+    its `--env.initial_areas`); complete a partial dataset, reuse a full one."""
     root = Path(root)
     if force and root.exists():
         shutil.rmtree(root)
@@ -177,6 +183,13 @@ def record_dataset(
             f"The dataset at {root} was recorded with --initial_areas {recorded_areas}, not {initial_areas}. "
             "Pass another --output_dir, or delete it and the runs trained on it (or pass --force, which redoes "
             "every stage) to record it again."
+        )
+    seed_before = recorded_seed(root) if have else None
+    if seed_before is not None and seed_before != seed:
+        raise RuntimeError(
+            f"The dataset at {root} was recorded with --recording_seed {seed_before}, not {seed}. Pass "
+            f"--recording_seed {seed_before} or another --output_dir, or delete it and the runs trained on it "
+            "(or pass --force, which redoes every stage) to record it again."
         )
     if have >= num_episodes:
         mismatch = simulation_mismatch(root)
@@ -624,7 +637,8 @@ def write_report(output_dir: Path, timer: StageTimer, settings: dict[str, Any]) 
         "",
         f"- Machine: {machine_description()}",
         f"- Data: {settings['num_episodes']} scripted demonstrations recorded with distractors `paper` "
-        f"(`{Path(settings['data_root']).name}/`), as the paper's 15 teleoperated trials; "
+        f"(`{Path(settings['data_root']).name}/`), as the paper's 15 teleoperated trials; recording seed "
+        f"{settings.get('recording_seed', settings['seed'])}, "
         f"{areas_text(settings.get('initial_areas', 'random'))}.",
         f"- Evaluation: 5 initial areas × {n} trials × {settings['steps']} steps, one inference per step, "
         f"base seed {settings['seed']} (both models face identical initial conditions trial for trial). "
@@ -738,18 +752,24 @@ def run_demo(
     train_flags: dict[str, Sequence[str]] | None = None,
     hide_tool_windows: Sequence[ToolHiddenWindow] = (),
     initial_areas: str = "random",
+    recording_seed: int | None = None,
 ) -> Path:
-    """The whole `make demo` pipeline; returns the report path. `training_steps` overrides the quick
-    configs' optimiser steps (None: what they set); `train_flags[model]` are lerobot-train flags added to that
-    model's config (checked by `check_train_flags`); each of `hide_tool_windows` adds the evaluations with the
-    tool hidden over its steps; `initial_areas` is the recorder's `--env.initial_areas`."""
+    """The whole `make demo` pipeline; returns the report path. `seed` is the evaluation trials' base seed and
+    the recording's unless `recording_seed` is given; `training_steps` overrides the quick configs' optimiser
+    steps (None: what they set); `train_flags[model]` are lerobot-train flags added to that model's config
+    (checked by `check_train_flags`); each of `hide_tool_windows` adds the evaluations with the tool hidden
+    over its steps; `initial_areas` is the recorder's `--env.initial_areas`."""
+    recording_seed = seed if recording_seed is None else recording_seed
     train_flags = {m: tuple((train_flags or {}).get(m, ())) for m in MODELS}
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     timer = StageTimer(output_dir)
     data_root = output_dir / "data"
     repo_id = f"local/forceps{num_episodes}"
-    timer.run("record", lambda: record_dataset(data_root, num_episodes, seed, force, repo_id, initial_areas))
+    timer.run(
+        "record",
+        lambda: record_dataset(data_root, num_episodes, recording_seed, force, repo_id, initial_areas),
+    )
     jobs = [
         TrainJob(
             m,
@@ -818,6 +838,7 @@ def run_demo(
     settings = {
         "trials_per_area": trials_per_area,
         "seed": seed,
+        "recording_seed": recording_seed,
         "num_episodes": num_episodes,
         "steps": steps,
         "data_root": str(data_root),
@@ -836,7 +857,17 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
         "--trials_per_area", type=int, default=10, help="evaluation trials per area (paper: 3)"
     )
     parser.add_argument(
-        "--seed", type=int, default=0, help="seed of the recording and of the evaluation trials"
+        "--seed",
+        type=int,
+        default=0,
+        help="base seed of the evaluation trials, and of the recording unless --recording_seed is given",
+    )
+    parser.add_argument(
+        "--recording_seed",
+        type=int,
+        default=None,
+        help="the recorder's --seed, to draw other demonstrations while the trials stay the same "
+        "(default: --seed); a recording is never reused with another",
     )
     parser.add_argument("--steps", type=int, default=100, help="control steps per evaluation trial")
     parser.add_argument("--batch_size", type=int, default=5, help="envs stepped together during evaluation")
@@ -929,6 +960,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         train_flags,
         hide_tool_windows,
         args.initial_areas,
+        args.recording_seed,
     )
     print(f"wrote {report}")
 

@@ -261,6 +261,12 @@ def recorded_env_setting(root: Path, key: str):
     return stored_env_setting(read_camera_info(root), key)
 
 
+def recorded_seed(root: Path) -> int | None:
+    """The `--seed` the dataset at `root` was recorded with (None for a dataset that does not say)."""
+    seed = ((read_camera_info(root) or {}).get("recording") or {}).get("seed")
+    return None if seed is None else int(seed)
+
+
 # What of this module decides a recording's content (which seeds and areas, the env, the frames kept); the
 # rest (resume, repair, progress, errors) does not, and editing it should not force re-recordings.
 RECORDER_DATA_FUNCTIONS = (
@@ -613,6 +619,10 @@ def check_compatible(root: Path, cfg: RecordConfig) -> None:
         mismatch = simulation_mismatch(root)
         if mismatch:
             problems.append(mismatch + "; record a new dataset at another --dataset.root")
+        # Another base seed would draw the added episodes from another sequence than the saved ones.
+        seed = recorded_seed(root)
+        if seed is not None and seed != cfg.seed:
+            problems.append(f"seed {seed} != --seed={cfg.seed} (pass --seed={seed} to complete it)")
     if problems:
         raise RecordError(
             f"--resume=true but the dataset at {root} was recorded differently: " + "; ".join(problems)

@@ -36,6 +36,8 @@ report adds what each window costs each model, side by side (over the seeds, wit
 With `--initial_areas cycle`, the recordings start their episodes in areas I-V in turn (the recorder's
 `--env.initial_areas=cycle`, 3 / 9 / 27 per area) instead of where each episode's seed draws them (15
 episodes: 5 / 5 / 1 / 2 / 2); use its own `--output_dir`, since a recording is never reused with other areas.
+Likewise `--recording_seed R` records with the recorder's `--seed=R` (default: `--seed`) while the evaluation
+trials keep `--seed`: other demonstrations, the same trials.
 
 Finished stages are reused. The run of `make demo` (`--demo_dir`, default outputs/demo) is reused for the
 count it recorded (15 by default): same recorder, seed and configs, so it is the same experiment.
@@ -43,7 +45,6 @@ count it recorded (15 by default): same recorder, seed and configs, so it is the
 
 import argparse
 import datetime as dt
-import json
 import logging
 import math
 import shutil
@@ -54,7 +55,7 @@ from typing import Any
 from lerobot_tairnn import demo, trial_stats
 from lerobot_tairnn.env_config import ToolHiddenWindow
 from lerobot_tairnn.evaluation_jobs import EvalJob, evaluation_complete
-from lerobot_tairnn.record import recorded_env_setting, simulation_mismatch
+from lerobot_tairnn.record import recorded_env_setting, recorded_seed, simulation_mismatch
 from lerobot_tairnn.training_jobs import TrainJob, checkpoint_path, configured_seed, configured_steps
 from lerobot_tairnn.trial_stats import AREAS
 
@@ -95,8 +96,8 @@ def demo_run_reusable(
     train_flags: dict[str, tuple[str, ...]] | None = None,
     initial_areas: str = "random",
 ) -> bool:
-    """Whether `make demo` already recorded `demos` episodes with this seed and `initial_areas` and trained
-    both models with the settings the configs hold now (and `steps[model]` optimiser steps and the
+    """Whether `make demo` already recorded `demos` episodes with this recording seed and `initial_areas` and
+    trained both models with the settings the configs hold now (and `steps[model]` optimiser steps and the
     lerobot-train flags `train_flags[model]`, where given)."""
     data = Path(demo_dir) / "data"
     if demo.dataset_episodes(data) != demos:
@@ -108,11 +109,10 @@ def demo_run_reusable(
     if mismatch:
         log.info("not reusing the demo's dataset %s: %s", data, mismatch)
         return False
-    camera_info = data / "meta" / "camera_info.json"
-    if camera_info.is_file():
-        recorded_seed = json.loads(camera_info.read_text()).get("recording", {}).get("seed")
-        if recorded_seed is not None and int(recorded_seed) != seed:
-            return False
+    seed_before = recorded_seed(data)
+    if seed_before is not None and seed_before != seed:
+        log.info("not reusing the demo's dataset %s: it was recorded with seed %d", data, seed_before)
+        return False
     for m in demo.MODELS:
         train_dir, config_path = Path(demo_dir) / "train" / m, demo.train_config_path(m, config_dir)
         job = TrainJob(
@@ -516,14 +516,16 @@ def write_study_report(
         "",
         f"- Machine: {demo.machine_description()}",
         f"- Demonstrations: {', '.join(map(str, demos_list))} scripted episodes recorded with distractors "
-        f"`paper`, seed base {settings['seed']} (smaller datasets are prefixes of larger ones), "
+        f"`paper`, recording seed {settings.get('recording_seed', settings['seed'])} (smaller datasets are "
+        "prefixes of larger ones), "
         f"{demo.areas_text(settings.get('initial_areas', 'random'))}; each model "
         f"trained with configs/train_<model>_quick.json on {seeds_text(rows)}"
         + training_steps_text(settings.get("train_steps", {}))
         + train_flags_text(settings.get("train_flags", {}))
         + seed_note,
         f"- Evaluation: 5 areas × {settings['trials_per_area']} trials × {settings['steps']} steps per "
-        "disturbance level; identical initial conditions for every model and count.",
+        f"disturbance level, base seed {settings['seed']}; identical initial conditions for every model and "
+        "count.",
         "",
         f"## Overall success rate and minimum distance ({spread})",
         "",
@@ -624,10 +626,12 @@ def run_study(
     constant_query: bool = False,
     hide_tool_windows: Sequence[ToolHiddenWindow] = (),
     initial_areas: str = "random",
+    recording_seed: int | None = None,
 ) -> Path:
-    """The whole `make study` pipeline; returns the report path. `steps` is per evaluation trial; the
-    training steps follow `training_steps` with `steps_growth` (0: the presets' steps for every count);
-    `initial_areas` is the recorder's `--env.initial_areas`.
+    """The whole `make study` pipeline; returns the report path. `steps` is per evaluation trial; `seed` is the
+    trials' base seed and the recordings' unless `recording_seed` is given; the training steps follow
+    `training_steps` with `steps_growth` (0: the presets' steps for every count); `initial_areas` is the
+    recorder's `--env.initial_areas`.
     `training_seeds` trains every model and count once per seed (default: the configs' own seed);
     `train_flags[model]` are lerobot-train flags added to that model's config (checked by
     `training_jobs.check_train_flags`); `constant_query` evaluates every TAIRNN run once more at every level
@@ -635,6 +639,7 @@ def run_study(
     `constant_query` every TAIRNN run's constant query) once more under `paper` with the tool hidden over its
     steps."""
     train_flags = {m: tuple((train_flags or {}).get(m, ())) for m in demo.MODELS}
+    recording_seed = seed if recording_seed is None else recording_seed
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     timer = demo.StageTimer(output_dir)
@@ -657,7 +662,9 @@ def run_study(
             demo_dir is not None
             and not force
             and any(s is None for _, s in runs)
-            and demo_run_reusable(demo_dir, n, seed, config_dir, train_steps[n], train_flags, initial_areas)
+            and demo_run_reusable(
+                demo_dir, n, recording_seed, config_dir, train_steps[n], train_flags, initial_areas
+            )
         )
         repo_id = f"local/forceps{n}"
         train_dirs = {(m, s): output_dir / "train" / f"{m}-{n}demos{seed_tag(s)}" for m, s in runs}
@@ -670,7 +677,7 @@ def run_study(
             timer.run(
                 f"record {n}",
                 lambda r=data_root, n=n, rid=repo_id: demo.record_dataset(
-                    r, n, seed, force, rid, initial_areas
+                    r, n, recording_seed, force, rid, initial_areas
                 ),
             )
         jobs = [
@@ -745,6 +752,7 @@ def run_study(
     settings = {
         "trials_per_area": trials_per_area,
         "seed": seed,
+        "recording_seed": recording_seed,
         "steps": steps,
         "train_steps": train_steps,
         "train_flags": train_flags,
@@ -813,6 +821,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         args.constant_query,
         hide_tool_windows=hide_tool_windows,
         initial_areas=args.initial_areas,
+        recording_seed=args.recording_seed,
     )
     print(f"wrote {report}")
 

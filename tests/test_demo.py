@@ -57,6 +57,7 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
         "--hide_tool_windows",
         "2-5",
         "--initial_areas=cycle",
+        "--recording_seed=7",
     ]
     main(args)
     report = (out / "report.md").read_text()
@@ -65,6 +66,10 @@ def test_demo_pipeline_writes_the_report_and_reuses_finished_stages(tmp_path):
     episodes = json.loads((out / "data" / "meta" / "camera_info.json").read_text())["recording"]["episodes"]
     assert [e["initial_area"] for e in episodes] == ["I", "II"]
     assert "the episodes start in areas I-V in turn" in report
+    # other demonstrations than --seed's, the same trials
+    camera_info = json.loads((out / "data" / "meta" / "camera_info.json").read_text())
+    assert camera_info["recording"]["seed"] == 7 and "recording seed 7" in report
+    assert json.loads((out / "sarnn" / "run_info.json").read_text())["seed"] == 0
     assert (
         "flags beyond the config: `--policy.attention_loss_warmup_steps=1 --policy.future_pose_horizon=4`"
         in report
@@ -141,11 +146,13 @@ def installed_hashes() -> dict[str, str]:
     }
 
 
-def fake_recording(root: Path, env: dict, recorder: str | None = None) -> Path:
-    """A finished 2-episode dataset's info.json and camera_info.json, with these env settings and hashes."""
+def fake_recording(root: Path, env: dict, recorder: str | None = None, seed: int | None = None) -> Path:
+    """A finished 2-episode dataset's info.json and camera_info.json, with these env settings and hashes
+    (and the recorder's `--seed`, where given)."""
     (root / "meta").mkdir(parents=True)
     (root / "meta" / "info.json").write_text(json.dumps({"total_episodes": 2}))
-    write_camera_info(root, {"env": env, "recording": {"recorder_sha256": recorder or recorder_sha256()}})
+    recording = {"recorder_sha256": recorder or recorder_sha256()} | ({} if seed is None else {"seed": seed})
+    write_camera_info(root, {"env": env, "recording": recording})
     return root
 
 
@@ -197,6 +204,24 @@ def test_a_dataset_is_reused_only_with_the_initial_areas_it_was_recorded_with(tm
     assert "--resume=true" in commands[-1] and "--env.initial_areas=cycle" in commands[-1]
     record_dataset(tmp_path / "default", 2)
     assert not any("initial_areas" in arg for arg in commands[-1])  # the recorder's own default
+
+
+def test_a_dataset_is_reused_and_completed_only_with_the_seed_it_was_recorded_with(tmp_path, monkeypatch):
+    from lerobot_tairnn import demo
+
+    root = fake_recording(tmp_path / "data", installed_hashes(), seed=5)
+    assert record_dataset(root, 2, seed=5) == "reused"
+    commands = []
+    monkeypatch.setattr(demo, "run_command", commands.append)
+    for episodes in (2, 3):  # neither reused nor completed from another seed's episodes
+        with pytest.raises(RuntimeError, match="recorded with --recording_seed 5, not 0.*--recording_seed 5"):
+            record_dataset(root, episodes, seed=0)
+    assert commands == [] and (root / "meta" / "info.json").is_file()
+    assert record_dataset(root, 3, seed=5) == "completed"
+    assert "--seed=5" in commands[-1] and "--resume=true" in commands[-1]
+    # a dataset that does not say its seed (none of this project's recorders wrote one without) is trusted
+    unknown = fake_recording(tmp_path / "unknown", installed_hashes())
+    assert record_dataset(unknown, 2, seed=9) == "reused"
 
 
 def test_the_stage_table_counts_only_the_stages_of_this_invocation():

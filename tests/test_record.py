@@ -203,6 +203,7 @@ def test_existing_dataset_without_resume_is_left_intact(recorded):
         ("--expert.approach_variation=0", "approach_variation"),
         ("--expert.approach_steps=[20, 60]", "approach_steps"),
         ("--env.hide_tool_from_step=0", "hide_tool_from_step"),
+        (f"--seed={SEED + 1}", rf"seed {SEED} != --seed={SEED + 1} \(pass --seed={SEED}"),
     ],
 )
 def test_resume_with_other_settings_is_refused(recorded, flag, message):

@@ -11,6 +11,7 @@ import pytest
 from gym_forceps.hashes import code_sha256, constants_sha256, scene_sha256
 
 from lerobot_tairnn import training_jobs
+from lerobot_tairnn.camera_info import write_camera_info
 from lerobot_tairnn.env_config import ToolHiddenWindow
 from lerobot_tairnn.training_jobs import (
     TrainJob,
@@ -254,6 +255,9 @@ def test_the_study_reuses_the_demo_runs_only_while_their_settings_match(tmp_path
     assert study.demo_run_reusable(tmp_path, 15, seed=0, config_dir=None)
     # a dataset without the setting was recorded with the draw from each seed
     assert not study.demo_run_reusable(tmp_path, 15, seed=0, config_dir=None, initial_areas="cycle")
+    write_camera_info(tmp_path / "data", {"env": {}, "recording": {"seed": 0}})
+    assert study.demo_run_reusable(tmp_path, 15, seed=0, config_dir=None)
+    assert not study.demo_run_reusable(tmp_path, 15, seed=3, config_dir=None)  # another recording seed
 
     stale = resolved_train_config(demo.train_config_path("sarnn"))
     stale["policy"]["augmentation"]["state_noise_std"] = 0.05
@@ -389,7 +393,9 @@ def fake_study(tmp_path, monkeypatch, reuse_demo: bool, **kwargs) -> tuple[list,
     from lerobot_tairnn import demo, study
 
     jobs, evals, captured = [], [], {}
-    monkeypatch.setattr(demo, "record_dataset", lambda *args: "ran")
+    monkeypatch.setattr(
+        demo, "record_dataset", lambda *args: captured.setdefault("recordings", []).append(args) or "ran"
+    )
 
     def evaluate(js, force):
         evals.extend((j.checkpoint, j.eval_dir, j.query_position) for j in js)
@@ -400,7 +406,11 @@ def fake_study(tmp_path, monkeypatch, reuse_demo: bool, **kwargs) -> tuple[list,
         demo, "train_and_evaluate", lambda ts, es, force: jobs.extend(ts) or evaluate(es, force)
     )
     monkeypatch.setattr(demo, "load_json", lambda path: {})
-    monkeypatch.setattr(study, "demo_run_reusable", lambda *args: reuse_demo)
+    monkeypatch.setattr(
+        study,
+        "demo_run_reusable",
+        lambda *args: captured.setdefault("reuse_checks", []).append(args) or reuse_demo,
+    )
     monkeypatch.setattr(
         study,
         "adopt_demo_evaluation",
@@ -616,6 +626,17 @@ def test_the_study_report_pairs_each_constant_query_evaluation_with_its_runs_own
     assert "| TAIRNN, constant query | 45 | -0.40 mm (1) | — |" in costs
 
 
+def test_the_study_records_with_the_recording_seed_and_evaluates_with_the_seed(tmp_path, monkeypatch):
+    *_, captured = fake_study(tmp_path, monkeypatch, False, demos=(15, 45), seed=2, recording_seed=4)
+    # the recordings (and the check of the demo's) take the recording seed, the evaluation trials the seed
+    assert [args[1:3] for args in captured["recordings"]] == [(15, 4), (45, 4)]
+    assert [args[1:3] for args in captured["reuse_checks"]] == [(15, 4), (45, 4)]
+    assert {job.seed for job in captured["eval_jobs"]} == {2}
+    assert (captured["settings"]["seed"], captured["settings"]["recording_seed"]) == (2, 4)
+    *_, captured = fake_study(tmp_path / "default", monkeypatch, False, demos=(15,), seed=2)
+    assert captured["recordings"][0][2] == 2  # without it the recording takes the seed, as before
+
+
 def test_the_study_command_passes_the_training_seeds(monkeypatch, tmp_path):
     from lerobot_tairnn import study
 
@@ -636,9 +657,15 @@ def test_the_study_command_passes_the_training_seeds(monkeypatch, tmp_path):
     assert captured["args"][-3] is None  # the configs' own seed
     assert captured["args"][-2] == {"sarnn": (), "tairnn": ("--policy.point_temperature=0.01",)}
     assert captured["args"][-1] is True
-    assert captured["kwargs"] == {"hide_tool_windows": (), "initial_areas": "random"}
+    assert captured["kwargs"] == {"hide_tool_windows": (), "initial_areas": "random", "recording_seed": None}
     study.main(["--output_dir", str(tmp_path), "--hide_tool_from_step=0", "--initial_areas", "cycle"])
-    assert captured["kwargs"] == {"hide_tool_windows": (ToolHiddenWindow(0),), "initial_areas": "cycle"}
+    assert captured["kwargs"] == {
+        "hide_tool_windows": (ToolHiddenWindow(0),),
+        "initial_areas": "cycle",
+        "recording_seed": None,
+    }
+    study.main(["--output_dir", str(tmp_path), "--recording_seed", "4"])
+    assert captured["kwargs"]["recording_seed"] == 4 and captured["args"][4] == 0  # the trials' seed
     study.main(["--output_dir", str(tmp_path), "--hide_tool_from_step=0", "--hide_tool_windows", "0", "0-20"])
     assert captured["kwargs"]["hide_tool_windows"] == (ToolHiddenWindow(0), ToolHiddenWindow(0, 20))
     for bad in (
