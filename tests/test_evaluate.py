@@ -217,6 +217,43 @@ def test_seed_table_script_reads_the_seed_from_each_checkpoint(load_script, tmp_
         seed_table.main()
 
 
+def test_seed_table_script_pairs_runs_by_their_recording_seed(load_script, tmp_path, capsys, monkeypatch):
+    import sys
+
+    from lerobot_tairnn.camera_info import write_camera_info
+
+    seed_table = load_script("seed_table")
+    dirs = []
+    results = (("sarnn", 1, 9.0), ("tairnn", 1, 12.0), ("sarnn", 2, 11.0), ("tairnn", 2, 10.0))
+    for model, recording, distance in results:  # one training seed, two recordings of 15 episodes
+        data = tmp_path / f"study-r{recording}" / "data"
+        if not data.exists():
+            (data / "meta").mkdir(parents=True)
+            (data / "meta" / "info.json").write_text(json.dumps({"total_episodes": 15}))
+            write_camera_info(data, {"env": {}, "recording": {"seed": recording}})
+        checkpoint = tmp_path / f"study-r{recording}" / "train" / model
+        checkpoint.mkdir(parents=True)
+        config = {"seed": 1000, "dataset": {"root": str(data)}}
+        (checkpoint / "train_config.json").write_text(json.dumps(config))
+        eval_dir = tmp_path / f"study-r{recording}" / f"{model}-15demos-paper"
+        eval_dir.mkdir()
+        table = {"model": model, "checkpoint": str(checkpoint), "distractors": "paper"}
+        (eval_dir / "table1.json").write_text(json.dumps(table | _overall(distance, 0.5, 40)))
+        dirs.append(str(eval_dir))
+    monkeypatch.setattr(sys, "argv", ["seed_table.py", "--pair_by", "recording", *dirs])
+    seed_table.main()
+    out = capsys.readouterr().out
+    assert (
+        "| Model | Recording seed | Min. distance [mm] | Success | Steps to min. | (training seed) |" in out
+    )
+    assert "| tairnn | 2 | 10.00 ± 1.00 | 50 % | 40.0 | 1000 |" in out
+    assert "over recording seeds [1, 2]: +1.00 ± 2.00" in out  # +3 and -1
+    monkeypatch.setattr(sys, "argv", ["seed_table.py", *dirs])  # by training seed, the runs do not pair
+    seed_table.main()
+    out = capsys.readouterr().out
+    assert "| tairnn | 1000 | 12.00 ± 1.00 | 50 % | 40.0 | 1 |" in out and "over training seeds" not in out
+
+
 def test_closest_approach_finds_where_the_tool_first_rests(load_script):
     closest_approach = load_script("closest_approach")
     sphere = np.array([0.0, 0.1, 0.0])
