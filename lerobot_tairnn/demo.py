@@ -177,19 +177,11 @@ def record_dataset(
     if force and root.exists():
         shutil.rmtree(root)
     have = dataset_episodes(root)
-    recorded_areas = recorded_env_setting(root, "initial_areas") if have else initial_areas
-    if recorded_areas != initial_areas:
+    other = recording_mismatch(root, seed, initial_areas) if have else None
+    if other:
         raise RuntimeError(
-            f"The dataset at {root} was recorded with --initial_areas {recorded_areas}, not {initial_areas}. "
-            "Pass another --output_dir, or delete it and the runs trained on it (or pass --force, which redoes "
-            "every stage) to record it again."
-        )
-    seed_before = recorded_seed(root) if have else None
-    if seed_before is not None and seed_before != seed:
-        raise RuntimeError(
-            f"The dataset at {root} was recorded with --recording_seed {seed_before}, not {seed}. Pass "
-            f"--recording_seed {seed_before} or another --output_dir, or delete it and the runs trained on it "
-            "(or pass --force, which redoes every stage) to record it again."
+            f"The dataset at {root} was {other}. Pass another --output_dir, or delete it and the runs trained on "
+            "it (or pass --force, which redoes every stage) to record it again."
         )
     if have >= num_episodes:
         mismatch = simulation_mismatch(root)
@@ -213,6 +205,22 @@ def record_dataset(
         cmd.append("--resume=true")
     run_command(cmd)
     return "completed" if have else "ran"
+
+
+def recording_mismatch(root: Path, seed: int, initial_areas: str) -> str | None:
+    """How the recording at `root` differs from one made with the recorder's `--seed=seed` and
+    `--env.initial_areas=initial_areas` (None: it does not; a recording that does not say its seed is
+    trusted). Neither pipeline reuses nor completes such a recording."""
+    recorded_areas = recorded_env_setting(root, "initial_areas")
+    if recorded_areas != initial_areas:
+        return f"recorded with --initial_areas {recorded_areas}, not {initial_areas}"
+    seed_before = recorded_seed(root)
+    if seed_before is not None and seed_before != seed:
+        return (
+            f"recorded with --recording_seed {seed_before}, not {seed} (pass --recording_seed {seed_before} "
+            "to use it)"
+        )
+    return None
 
 
 def areas_text(initial_areas: str) -> str:

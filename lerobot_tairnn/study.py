@@ -55,7 +55,7 @@ from typing import Any
 from lerobot_tairnn import demo, trial_stats
 from lerobot_tairnn.env_config import ToolHiddenWindow
 from lerobot_tairnn.evaluation_jobs import EvalJob, evaluation_complete
-from lerobot_tairnn.record import recorded_env_setting, recorded_seed, simulation_mismatch
+from lerobot_tairnn.record import simulation_mismatch
 from lerobot_tairnn.training_jobs import TrainJob, checkpoint_path, configured_seed, configured_steps
 from lerobot_tairnn.trial_stats import AREAS
 
@@ -102,16 +102,9 @@ def demo_run_reusable(
     data = Path(demo_dir) / "data"
     if demo.dataset_episodes(data) != demos:
         return False
-    if recorded_env_setting(data, "initial_areas") != initial_areas:
-        log.info("not reusing the demo's dataset %s: its initial areas are not %s", data, initial_areas)
-        return False
-    mismatch = simulation_mismatch(data)
+    mismatch = demo.recording_mismatch(data, seed, initial_areas) or simulation_mismatch(data)
     if mismatch:
         log.info("not reusing the demo's dataset %s: %s", data, mismatch)
-        return False
-    seed_before = recorded_seed(data)
-    if seed_before is not None and seed_before != seed:
-        log.info("not reusing the demo's dataset %s: it was recorded with seed %d", data, seed_before)
         return False
     for m in demo.MODELS:
         train_dir, config_path = Path(demo_dir) / "train" / m, demo.train_config_path(m, config_dir)

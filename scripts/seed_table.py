@@ -80,12 +80,16 @@ def markdown(runs: list[dict], pooled: dict, pair_by: str = "training") -> str:
         f"| Model | {kind} seed | Min. distance [mm] | Success | Steps to min. | ({other} seed) |",
         "|---|---|---|---|---|---|",
     ]
+
+    def seed_cell(seed: int | None) -> str:
+        return "?" if seed is None else str(seed)
+
     for run in sorted(runs, key=lambda r: (r["model"], r["seed"] is None, r["seed"] or 0)):
         o = run["table"]["overall"]
         lines.append(
-            f"| {run['model']} | {run['seed'] if run['seed'] is not None else '?'} "
+            f"| {run['model']} | {seed_cell(run['seed'])} "
             f"| {format_mean_sd(o['min_distance_mm'], 2)} | {100 * o['success_rate']:.0f} % "
-            f"| {o['steps_to_min']['mean']:.1f} | {'?' if run.get('other_seed') is None else run['other_seed']} |"
+            f"| {o['steps_to_min']['mean']:.1f} | {seed_cell(run.get('other_seed'))} |"
         )
     for model, stats in pooled["models"].items():
         lines.append(
