@@ -325,6 +325,67 @@ def format_paired(paired: Mapping[str, Any] | None) -> str:
     return f"{format_signed(paired['mean'])} ± {paired['se']:.2f} mm (closer in {paired['closer']} of {paired['n']})"
 
 
+def complete_grid(cells: Mapping[tuple[Any, Any], float]) -> tuple[list, list]:
+    """(rows, columns) of the largest rectangle of at least 2 x 2 in which every (row, column) has a value;
+    ([], []) if there is none. Candidates are each row's columns and the columns two rows share."""
+    columns_of: dict[Any, set] = {}
+    for row, column in cells:
+        columns_of.setdefault(row, set()).add(column)
+    sets = list(columns_of.values())
+    candidates = {frozenset(c) for c in sets} | {frozenset(a & b) for a in sets for b in sets}
+    best: tuple[list, list] = ([], [])
+    for columns in candidates:
+        rows = [r for r, have in columns_of.items() if columns <= have]
+        if (
+            len(rows) >= 2
+            and len(columns) >= 2
+            and (
+                len(rows) * len(columns),
+                len(rows),
+            )
+            > (len(best[0]) * len(best[1]), len(best[0]))
+        ):
+            best = (sorted(rows), sorted(columns))
+    return best
+
+
+def variance_components(cells: Mapping[tuple[Any, Any], float]) -> dict[str, Any] | None:
+    """Split the spread of one value per (row, column), e.g. a run's mean min distance per (recording seed,
+    training seed), into the part each factor brings, over the largest complete grid of the cells.
+
+    The two-way random-effects model without replication, x = m + a_row + b_column + e, where e (the two
+    factors' interaction, which one value per cell cannot tell from noise) takes what neither factor explains:
+    from the mean squares MS_rows, MS_columns and MS_e, the variance of a is (MS_rows - MS_e) / columns, of b
+    (MS_columns - MS_e) / rows, both floored at 0, and of e MS_e. The grand mean's SE counts all three, as a
+    new draw of both factors would: sqrt(var_a / rows + var_b / columns + var_e / (rows * columns)).
+    Returns {"rows", "columns", "mean", "se", "sd_rows", "sd_columns", "sd_residual"}; None without a
+    complete 2 x 2 grid.
+    """
+    rows, columns = complete_grid(cells)
+    if not rows:
+        return None
+    x = np.array([[cells[(r, c)] for c in columns] for r in rows], dtype=float)
+    n_rows, n_columns = x.shape
+    mean = float(x.mean())
+    row_means, column_means = x.mean(axis=1), x.mean(axis=0)
+    ms_rows = n_columns * float(np.sum((row_means - mean) ** 2)) / (n_rows - 1)
+    ms_columns = n_rows * float(np.sum((column_means - mean) ** 2)) / (n_columns - 1)
+    residual = x - row_means[:, None] - column_means[None, :] + mean
+    ms_residual = float(np.sum(residual**2)) / ((n_rows - 1) * (n_columns - 1))
+    var_rows = max(ms_rows - ms_residual, 0.0) / n_columns
+    var_columns = max(ms_columns - ms_residual, 0.0) / n_rows
+    se = np.sqrt(var_rows / n_rows + var_columns / n_columns + ms_residual / (n_rows * n_columns))
+    return {
+        "rows": rows,
+        "columns": columns,
+        "mean": mean,
+        "se": float(se),
+        "sd_rows": float(np.sqrt(var_rows)),
+        "sd_columns": float(np.sqrt(var_columns)),
+        "sd_residual": float(np.sqrt(ms_residual)),
+    }
+
+
 def format_mean_sd(stat: Mapping[str, float], digits: int) -> str:
     """`"11.16 ± 1.23"`; an em dash for a missing value."""
     if stat is None or not np.isfinite(stat.get("mean", float("nan"))):

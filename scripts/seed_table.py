@@ -8,11 +8,15 @@ With --figure, also draws success rate and minimum distance against the number o
 was trained on (mean over the seeds, each run a dot), for evaluations of several demonstration counts.
 With --pair_by recording, the runs are told apart and paired by the seed their demonstrations were recorded
 with instead (`--recording_seed` of make demo / make study, read from the dataset's meta/camera_info.json):
-how much the draw of the demonstrations moves each model, with the training seed held.
+how much the draw of the demonstrations moves each model, with the training seed held. With --pair_by both,
+runs that differ in both (several training seeds on each of several recordings) fill a grid per model and for
+the paired difference, and the spread over the largest complete grid is split into what the draw brings, what
+the training seed brings, and what is left (trial_stats.variance_components).
 
     python scripts/seed_table.py outputs/study/sarnn-45demos-paper outputs/study/tairnn-45demos-paper \
         outputs/seeds45/sarnn-2000-eval outputs/seeds45/tairnn-2000-eval
     python scripts/seed_table.py --pair_by recording outputs/study-r*/*-15demos-paper
+    python scripts/seed_table.py --pair_by both outputs/rs*/*-15demos*-paper
 """
 
 import argparse
@@ -27,6 +31,7 @@ from lerobot_tairnn.trial_stats import (
     format_rate_mean_sd,
     load_evaluation,
     over_training_seeds,
+    variance_components,
 )
 
 
@@ -57,7 +62,14 @@ def load_run(eval_dir: Path, pair_by: str = "training") -> dict:
     training_seed, demos, recording_seed = training_run(table.get("checkpoint"), eval_dir)
     seed = recording_seed if pair_by == "recording" else training_seed
     other = training_seed if pair_by == "recording" else recording_seed
-    return {"model": table["model"], "seed": seed, "other_seed": other, "demos": demos, "table": table}
+    return {
+        "model": table["model"],
+        "seed": seed,
+        "other_seed": other,
+        "seeds": (recording_seed, training_seed),
+        "demos": demos,
+        "table": table,
+    }
 
 
 def draw(runs: list[dict], path: Path) -> None:
@@ -109,6 +121,63 @@ def markdown(runs: list[dict], pooled: dict, pair_by: str = "training") -> str:
     return text
 
 
+def cell(value: float | None, signed: bool) -> str:
+    if value is None:
+        return "—"
+    return f"{value:+.2f}" if signed else f"{value:.2f}"
+
+
+def grid_markdown(runs: list[dict]) -> str:
+    """Mean min distance per (recording seed, training seed) for each model and, for two, their difference
+    paired by both seeds; under each grid, the split of its spread over the largest complete grid."""
+    cells: dict[str, dict[tuple[int, int], float]] = {}
+    left_out = []
+    for run in runs:
+        key = run["seeds"]
+        by_seeds = cells.setdefault(run["model"], {})
+        if None in key or key in by_seeds:  # a seed not found, or two runs to choose from
+            left_out.append(f"{run['model']} {key}")
+            continue
+        by_seeds[key] = run["table"]["overall"]["min_distance_mm"]["mean"]
+    models = sorted(cells)
+    grids = {model: cells[model] for model in models}
+    if len(models) == 2:
+        first, second = models
+        both = cells[first].keys() & cells[second].keys()
+        grids[f"{second} - {first}"] = {k: cells[second][k] - cells[first][k] for k in both}
+    lines = []
+    for name, grid in grids.items():
+        recordings = sorted({r for r, _ in grid})
+        trainings = sorted({t for _, t in grid})
+        lines += [
+            f"{name}, mean min. distance [mm] per recording seed (rows) and training seed (columns):",
+            "",
+            "| Recording seed | " + " | ".join(map(str, trainings)) + " |",
+            "|---|" + "---|" * len(trainings),
+        ]
+        signed = " - " in name
+        for r in recordings:
+            row = [cell(grid.get((r, t)), signed) for t in trainings]
+            lines.append(f"| {r} | " + " | ".join(row) + " |")
+        split = variance_components(grid)
+        if split is None:
+            lines += ["", "(no complete grid of two recording seeds by two training seeds to split)", ""]
+            continue
+        lines += [
+            "",
+            f"Over recording seeds {' / '.join(map(str, split['rows']))} x training seeds "
+            f"{' / '.join(map(str, split['columns']))}: mean {split['mean']:.2f} ± {split['se']:.2f} mm (SE); "
+            f"SD from the recording seed {split['sd_rows']:.2f}, from the training seed {split['sd_columns']:.2f}, "
+            f"left over {split['sd_residual']:.2f} mm",
+            "",
+        ]
+    if left_out:
+        lines.append(
+            f"Left out (a seed not found, or a second run with the same seeds): {', '.join(left_out)}"
+        )
+    return "\n".join(lines).rstrip()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -119,9 +188,9 @@ def main() -> None:
     )
     parser.add_argument(
         "--pair_by",
-        choices=("training", "recording"),
+        choices=("training", "recording", "both"),
         default="training",
-        help="tell the runs apart and pair them by their training seed, or by their recording's seed",
+        help="tell the runs apart and pair them by their training seed, their recording's seed, or both",
     )
     args = parser.parse_args()
     runs = [load_run(d, args.pair_by) for d in args.eval_dirs]
@@ -133,7 +202,10 @@ def main() -> None:
         group = [r for r in runs if r["demos"] == demos]
         if len(counts) > 1:
             print(f"\n{demos if demos is not None else 'Unknown number of'} demonstrations:\n")
-        print(markdown(group, over_training_seeds(group), args.pair_by))
+        if args.pair_by == "both":
+            print(grid_markdown(group))
+        else:
+            print(markdown(group, over_training_seeds(group), args.pair_by))
     if args.figure:
         draw(runs, args.figure)
 

@@ -254,6 +254,64 @@ def test_seed_table_script_pairs_runs_by_their_recording_seed(load_script, tmp_p
     assert "| tairnn | 1000 | 12.00 ± 1.00 | 50 % | 40.0 | 1 |" in out and "over training seeds" not in out
 
 
+def test_variance_components_split_a_grid_into_its_two_factors_and_the_rest():
+    a, b, d = (0.0, 2.0, 4.0), (0.0, 3.0), 1.0  # row effects (SD 2), column effects, an interaction of +-d
+    e = ((d, -d), (-d, d), (0.0, 0.0))
+    cells = {(r, 1000 * (c + 1)): a[r] + b[c] + e[r][c] for r in range(3) for c in range(2)}
+    cells[(3, 1000)] = 50.0  # a recording with one training seed, and a training seed with one recording:
+    cells[(0, 5000)] = 50.0  # outside the complete grid, so left out of the split
+    assert trial_stats.complete_grid(cells) == ([0, 1, 2], [1000, 2000])
+    split = trial_stats.variance_components(cells)
+    # MS_rows = 2 * 8 / 2 = 8, MS_columns = 3 * 4.5 = 13.5, MS_e = 4 d^2 / 2 = 2
+    assert split["mean"] == pytest.approx(3.5)
+    assert split["sd_rows"] == pytest.approx(np.sqrt((8 - 2) / 2))
+    assert split["sd_columns"] == pytest.approx(np.sqrt((13.5 - 2) / 3))
+    assert split["sd_residual"] == pytest.approx(np.sqrt(2))
+    assert split["se"] == pytest.approx(np.sqrt(3 / 3 + (11.5 / 3) / 2 + 2 / 6))
+    additive = {(r, c): 10.0 * r + c for r in range(2) for c in range(3)}  # no interaction, no row noise left
+    split = trial_stats.variance_components(additive)
+    assert split["sd_residual"] == pytest.approx(0, abs=1e-9) and split["sd_rows"] == pytest.approx(
+        np.sqrt(50)
+    )
+    assert trial_stats.variance_components({(0, 0): 1.0, (0, 1): 2.0, (1, 0): 3.0}) is None  # no 2 x 2
+
+
+def test_seed_table_script_splits_a_grid_of_recording_and_training_seeds(
+    load_script, tmp_path, capsys, monkeypatch
+):
+    import sys
+
+    from lerobot_tairnn.camera_info import write_camera_info
+
+    seed_table = load_script("seed_table")
+    dirs = []
+    for recording in (1, 2):
+        data = tmp_path / f"rs{recording}" / "data"
+        (data / "meta").mkdir(parents=True)
+        (data / "meta" / "info.json").write_text(json.dumps({"total_episodes": 15}))
+        write_camera_info(data, {"env": {}, "recording": {"seed": recording}})
+        for training in (1000, 2000):
+            for model, distance in (("sarnn", 10.0 + recording), ("tairnn", 9.0 + training / 1000)):
+                run = tmp_path / f"rs{recording}" / f"{model}-{training}"
+                (run / "train").mkdir(parents=True)
+                config = {"seed": training, "dataset": {"root": str(data)}}
+                (run / "train" / "train_config.json").write_text(json.dumps(config))
+                table = {"model": model, "checkpoint": str(run / "train"), "distractors": "paper"}
+                (run / "table1.json").write_text(json.dumps(table | _overall(distance, 0.5, 40)))
+                dirs.append(str(run))
+    monkeypatch.setattr(sys, "argv", ["seed_table.py", "--pair_by", "both", *dirs])
+    seed_table.main()
+    out = capsys.readouterr().out
+    assert "| Recording seed | 1000 | 2000 |" in out
+    assert "| 2 | 12.00 | 12.00 |" in out  # sarnn moves with the recording only
+    assert "| 1 | -1.00 | +0.00 |" in out  # tairnn - sarnn
+    assert (
+        "Over recording seeds 1 / 2 x training seeds 1000 / 2000: mean 11.50 ± 0.50 mm (SE); SD from the "
+        "recording seed 0.71, from the training seed 0.00, left over 0.00 mm"
+    ) in out
+    assert "from the recording seed 0.00, from the training seed 0.71" in out  # tairnn: the training seed
+
+
 def test_closest_approach_finds_where_the_tool_first_rests(load_script):
     closest_approach = load_script("closest_approach")
     sphere = np.array([0.0, 0.1, 0.0])
