@@ -3,6 +3,7 @@
     python -m lerobot_tairnn.study [--output_dir outputs/study] [--demos 15 45 135] [--trials_per_area 10]
                                    [--training_seeds 1000 2000 3000] [--constant_query]
                                    [--hide_tool_from_step N] [--hide_tool_windows N[-M] ...]
+                                   [--recording_seed R | --recording_seeds R1 R2 ...]
 
 For each demonstration count N, records N expert episodes (distractors `paper`, the same seed base, so the
 smaller datasets are prefixes of the larger ones), trains each model once on them with the quick configs
@@ -37,7 +38,9 @@ With `--initial_areas cycle`, the recordings start their episodes in areas I-V i
 `--env.initial_areas=cycle`, 3 / 9 / 27 per area) instead of where each episode's seed draws them (15
 episodes: 5 / 5 / 1 / 2 / 2); use its own `--output_dir`, since a recording is never reused with other areas.
 Likewise `--recording_seed R` records with the recorder's `--seed=R` (default: `--seed`) while the evaluation
-trials keep `--seed`: other demonstrations, the same trials.
+trials keep `--seed`: other demonstrations, the same trials. `--recording_seeds R1 R2 ...` runs the whole study
+once per recording seed, in `<out>/recording<R>/` (each with its own report), and writes `<out>/report.md`
+with each model's mean min distance per (recording seed, training seed) and the spread split between the two.
 
 Finished stages are reused. The run of `make demo` (`--demo_dir`, default outputs/demo) is reused for the
 count it recorded (15 by default): same recorder, seed and configs, so it is the same experiment.
@@ -45,6 +48,7 @@ count it recorded (15 by default): same recorder, seed and configs, so it is the
 
 import argparse
 import datetime as dt
+import functools
 import logging
 import math
 import shutil
@@ -620,8 +624,10 @@ def run_study(
     hide_tool_windows: Sequence[ToolHiddenWindow] = (),
     initial_areas: str = "random",
     recording_seed: int | None = None,
+    collect: list[dict] | None = None,
 ) -> Path:
-    """The whole `make study` pipeline; returns the report path. `steps` is per evaluation trial; `seed` is the
+    """The whole `make study` pipeline; returns the report path (and appends the report's rows of plain
+    evaluations to `collect`, when given, for `run_draws`). `steps` is per evaluation trial; `seed` is the
     trials' base seed and the recordings' unless `recording_seed` is given; the training steps follow
     `training_steps` with `steps_growth` (0: the presets' steps for every count); `initial_areas` is the
     recorder's `--env.initial_areas`.
@@ -754,7 +760,61 @@ def run_study(
     }
     report = write_study_report(output_dir, rows, timer, settings, ablation_rows, hidden_rows)
     log.info("report: %s", report)
+    if collect is not None:
+        collect.extend(rows)
     return report
+
+
+def draw_dir(output_dir: Path, recording_seed: int) -> Path:
+    return Path(output_dir) / f"recording{recording_seed}"
+
+
+def run_draws(
+    output_dir: Path, *study_args: Any, recording_seeds: Sequence[int], **study_kwargs: Any
+) -> Path:
+    """The study once per recording seed, each in `<out>/recording<R>/` with its own report, then
+    `<out>/report.md`: per count and level, each model's mean min distance and their difference per
+    (recording seed, training seed), with the spread split into what the draw of the demonstrations brings,
+    what the training seed brings, and the rest (`trial_stats.seed_grid_markdown`). `study_args` and
+    `study_kwargs` are `run_study`'s after `output_dir`, less `recording_seed`."""
+    output_dir = Path(output_dir)
+    rows = []
+    for seed in recording_seeds:
+        draw_rows: list[dict] = []
+        run_study(
+            draw_dir(output_dir, seed), *study_args, recording_seed=seed, collect=draw_rows, **study_kwargs
+        )
+        rows += [{**r, "seeds": (seed, r["seed"])} for r in draw_rows]
+    return write_draws_report(output_dir, rows, recording_seeds)
+
+
+def write_draws_report(output_dir: Path, rows: list[dict], recording_seeds: Sequence[int]) -> Path:
+    """`<out>/report.md` of `run_draws` from the rows of every draw (each with "seeds": (recording seed,
+    training seed))."""
+    lines = [
+        "# SARNN vs TAIRNN over draws of the demonstrations and training seeds",
+        "",
+        f"Generated {dt.datetime.now().isoformat(timespec='seconds')} by `python -m lerobot_tairnn.study "
+        "--recording_seeds`.",
+        "",
+        f"- Machine: {demo.machine_description()}",
+        "- Recording seeds (each its own draw of the demonstrations, the same evaluation trials): "
+        + ", ".join(f"[{s}]({draw_dir(Path('.'), s) / 'report.md'})" for s in recording_seeds)
+        + f"; {seeds_text(rows)}.",
+        "",
+    ]
+    for n in sorted({r["demos"] for r in rows}):
+        for lv in [lv for lv in demo.DISTRACTOR_LEVELS if any(r["distractors"] == lv for r in rows)]:
+            group = [r for r in rows if r["demos"] == n and r["distractors"] == lv]
+            lines += [
+                f"## {n} demonstrations, `{lv}` disturbances",
+                "",
+                trial_stats.seed_grid_markdown(group),
+                "",
+            ]
+    path = Path(output_dir) / "report.md"
+    path.write_text("\n".join(lines))
+    return path
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -789,6 +849,13 @@ def main(argv: Sequence[str] | None = None) -> None:
         help="also evaluate every TAIRNN run at every level with its queries reading a constant position "
         "(--policy.query_position=constant), and report the difference paired by trial",
     )
+    parser.add_argument(
+        "--recording_seeds",
+        type=int,
+        nargs="+",
+        help="run the study once per recording seed (at least two), each in <output_dir>/recording<R>/, "
+        "and report each model over the grid of recording and training seeds; e.g. 0 1 2 3",
+    )
     demo.add_run_arguments(parser)
     args = parser.parse_args(argv)
     try:
@@ -796,8 +863,18 @@ def main(argv: Sequence[str] | None = None) -> None:
         train_flags = demo.model_train_flags(args)
     except ValueError as err:
         parser.error(str(err))
+    if args.recording_seeds is not None and len(set(args.recording_seeds)) < 2:
+        parser.error("--recording_seeds needs two seeds or more (--recording_seed R records one draw)")
+    if args.recording_seeds is not None and args.recording_seed is not None:
+        parser.error("pass either --recording_seed or --recording_seeds, not both")
     demo.setup_logging()
-    report = run_study(
+    study = (
+        run_study
+        if args.recording_seeds is None
+        else functools.partial(run_draws, recording_seeds=list(dict.fromkeys(args.recording_seeds)))
+    )
+    single = {} if args.recording_seeds is not None else {"recording_seed": args.recording_seed}
+    report = study(
         args.output_dir,
         args.demos,
         args.levels,
@@ -814,7 +891,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         args.constant_query,
         hide_tool_windows=hide_tool_windows,
         initial_areas=args.initial_areas,
-        recording_seed=args.recording_seed,
+        **single,
     )
     print(f"wrote {report}")
 

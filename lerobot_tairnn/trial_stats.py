@@ -386,6 +386,64 @@ def variance_components(cells: Mapping[tuple[Any, Any], float]) -> dict[str, Any
     }
 
 
+def grid_cell(value: float | None, signed: bool) -> str:
+    if value is None:
+        return "—"
+    return f"{value:+.2f}" if signed else f"{value:.2f}"
+
+
+def seed_grid_markdown(runs: Sequence[Mapping[str, Any]]) -> str:
+    """Markdown: the mean min distance per (recording seed, training seed) for each model and, for two, their
+    difference paired by both seeds; under each grid, the split of its spread over the largest complete grid
+    (`variance_components`). `runs`: [{"model", "seeds": (recording seed, training seed), "table"}, ...]."""
+    cells: dict[str, dict[tuple[int, int], float]] = {}
+    left_out = []
+    for run in runs:
+        key = run["seeds"]
+        by_seeds = cells.setdefault(run["model"], {})
+        if None in key or key in by_seeds:  # a seed not found, or two runs to choose from
+            left_out.append(f"{run['model']} {key}")
+            continue
+        by_seeds[key] = run["table"]["overall"]["min_distance_mm"]["mean"]
+    models = sorted(cells)
+    grids = {model: cells[model] for model in models}
+    if len(models) == 2:
+        first, second = models
+        both = cells[first].keys() & cells[second].keys()
+        grids[f"{second} - {first}"] = {k: cells[second][k] - cells[first][k] for k in both}
+    lines = []
+    for name, grid in grids.items():
+        recordings = sorted({r for r, _ in grid})
+        trainings = sorted({t for _, t in grid})
+        lines += [
+            f"{name}, mean min. distance [mm] per recording seed (rows) and training seed (columns):",
+            "",
+            "| Recording seed | " + " | ".join(map(str, trainings)) + " |",
+            "|---|" + "---|" * len(trainings),
+        ]
+        signed = " - " in name
+        for r in recordings:
+            row = [grid_cell(grid.get((r, t)), signed) for t in trainings]
+            lines.append(f"| {r} | " + " | ".join(row) + " |")
+        split = variance_components(grid)
+        if split is None:
+            lines += ["", "(no complete grid of two recording seeds by two training seeds to split)", ""]
+            continue
+        lines += [
+            "",
+            f"Over recording seeds {' / '.join(map(str, split['rows']))} x training seeds "
+            f"{' / '.join(map(str, split['columns']))}: mean {split['mean']:.2f} ± {split['se']:.2f} mm (SE); "
+            f"SD from the recording seed {split['sd_rows']:.2f}, from the training seed {split['sd_columns']:.2f}, "
+            f"left over {split['sd_residual']:.2f} mm",
+            "",
+        ]
+    if left_out:
+        lines.append(
+            f"Left out (a seed not found, or a second run with the same seeds): {', '.join(left_out)}"
+        )
+    return "\n".join(lines).rstrip()
+
+
 def format_mean_sd(stat: Mapping[str, float], digits: int) -> str:
     """`"11.16 ± 1.23"`; an em dash for a missing value."""
     if stat is None or not np.isfinite(stat.get("mean", float("nan"))):

@@ -11,7 +11,7 @@ with instead (`--recording_seed` of make demo / make study, read from the datase
 how much the draw of the demonstrations moves each model, with the training seed held. With --pair_by both,
 runs that differ in both (several training seeds on each of several recordings) fill a grid per model and for
 the paired difference, and the spread over the largest complete grid is split into what the draw brings, what
-the training seed brings, and what is left (trial_stats.variance_components).
+the training seed brings, and what is left (trial_stats.seed_grid_markdown).
 
     python scripts/seed_table.py outputs/study/sarnn-45demos-paper outputs/study/tairnn-45demos-paper \
         outputs/seeds45/sarnn-2000-eval outputs/seeds45/tairnn-2000-eval
@@ -31,7 +31,7 @@ from lerobot_tairnn.trial_stats import (
     format_rate_mean_sd,
     load_evaluation,
     over_training_seeds,
-    variance_components,
+    seed_grid_markdown,
 )
 
 
@@ -121,63 +121,6 @@ def markdown(runs: list[dict], pooled: dict, pair_by: str = "training") -> str:
     return text
 
 
-def cell(value: float | None, signed: bool) -> str:
-    if value is None:
-        return "—"
-    return f"{value:+.2f}" if signed else f"{value:.2f}"
-
-
-def grid_markdown(runs: list[dict]) -> str:
-    """Mean min distance per (recording seed, training seed) for each model and, for two, their difference
-    paired by both seeds; under each grid, the split of its spread over the largest complete grid."""
-    cells: dict[str, dict[tuple[int, int], float]] = {}
-    left_out = []
-    for run in runs:
-        key = run["seeds"]
-        by_seeds = cells.setdefault(run["model"], {})
-        if None in key or key in by_seeds:  # a seed not found, or two runs to choose from
-            left_out.append(f"{run['model']} {key}")
-            continue
-        by_seeds[key] = run["table"]["overall"]["min_distance_mm"]["mean"]
-    models = sorted(cells)
-    grids = {model: cells[model] for model in models}
-    if len(models) == 2:
-        first, second = models
-        both = cells[first].keys() & cells[second].keys()
-        grids[f"{second} - {first}"] = {k: cells[second][k] - cells[first][k] for k in both}
-    lines = []
-    for name, grid in grids.items():
-        recordings = sorted({r for r, _ in grid})
-        trainings = sorted({t for _, t in grid})
-        lines += [
-            f"{name}, mean min. distance [mm] per recording seed (rows) and training seed (columns):",
-            "",
-            "| Recording seed | " + " | ".join(map(str, trainings)) + " |",
-            "|---|" + "---|" * len(trainings),
-        ]
-        signed = " - " in name
-        for r in recordings:
-            row = [cell(grid.get((r, t)), signed) for t in trainings]
-            lines.append(f"| {r} | " + " | ".join(row) + " |")
-        split = variance_components(grid)
-        if split is None:
-            lines += ["", "(no complete grid of two recording seeds by two training seeds to split)", ""]
-            continue
-        lines += [
-            "",
-            f"Over recording seeds {' / '.join(map(str, split['rows']))} x training seeds "
-            f"{' / '.join(map(str, split['columns']))}: mean {split['mean']:.2f} ± {split['se']:.2f} mm (SE); "
-            f"SD from the recording seed {split['sd_rows']:.2f}, from the training seed {split['sd_columns']:.2f}, "
-            f"left over {split['sd_residual']:.2f} mm",
-            "",
-        ]
-    if left_out:
-        lines.append(
-            f"Left out (a seed not found, or a second run with the same seeds): {', '.join(left_out)}"
-        )
-    return "\n".join(lines).rstrip()
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -203,7 +146,7 @@ def main() -> None:
         if len(counts) > 1:
             print(f"\n{demos if demos is not None else 'Unknown number of'} demonstrations:\n")
         if args.pair_by == "both":
-            print(grid_markdown(group))
+            print(seed_grid_markdown(group))
         else:
             print(markdown(group, over_training_seeds(group), args.pair_by))
     if args.figure:

@@ -637,6 +637,41 @@ def test_the_study_records_with_the_recording_seed_and_evaluates_with_the_seed(t
     assert captured["recordings"][0][2] == 2  # without it the recording takes the seed, as before
 
 
+def test_the_study_runs_once_per_recording_seed_and_reports_the_grid(tmp_path, monkeypatch):
+    from lerobot_tairnn import demo, study
+
+    recordings, evaluations = [], []
+    monkeypatch.setattr(demo, "record_dataset", lambda *args: recordings.append(args[:3]) or "ran")
+    monkeypatch.setattr(demo, "train_and_evaluate", lambda ts, es, force: evaluations.extend(es) or "ran")
+    monkeypatch.setattr(study, "demo_run_reusable", lambda *args: False)
+    monkeypatch.setattr(study, "write_study_report", lambda out, *args: out / "report.md")
+
+    def table(path):  # SARNN moves with the draw only, TAIRNN with the training seed only
+        recording = int(path.parts[-3].removeprefix("recording"))
+        model, training = path.parent.name.split("-")[0], 2 if "seed2000" in path.parent.name else 1
+        distance = 10.0 + recording if model == "sarnn" else 9.0 + training
+        return {"model": model, "overall": {"min_distance_mm": {"mean": distance, "sd": 1.0}}}
+
+    monkeypatch.setattr(demo, "load_json", table)
+    out = tmp_path / "grid"
+    report = study.run_draws(
+        out,
+        demos=(15,),
+        levels=("paper",),
+        demo_dir=None,
+        training_seeds=(1000, 2000),
+        recording_seeds=[1, 2],
+    )
+    assert recordings == [(out / f"recording{r}" / "data" / "forceps15", 15, r) for r in (1, 2)]
+    assert {e.seed for e in evaluations} == {0}  # the same trials for every draw
+    assert sorted({e.eval_dir.parent.name for e in evaluations}) == ["recording1", "recording2"]
+    text = report.read_text()
+    assert report == out / "report.md" and "## 15 demonstrations, `paper` disturbances" in text
+    assert "[1](recording1/report.md), [2](recording2/report.md); training seeds 1000 / 2000." in text
+    assert "| 2 | 12.00 | 12.00 |" in text and "| 1 | -1.00 | +0.00 |" in text
+    assert "SD from the recording seed 0.71, from the training seed 0.00, left over 0.00 mm" in text
+
+
 def test_the_study_command_passes_the_training_seeds(monkeypatch, tmp_path):
     from lerobot_tairnn import study
 
@@ -666,6 +701,14 @@ def test_the_study_command_passes_the_training_seeds(monkeypatch, tmp_path):
     }
     study.main(["--output_dir", str(tmp_path), "--recording_seed", "4"])
     assert captured["kwargs"]["recording_seed"] == 4 and captured["args"][4] == 0  # the trials' seed
+    monkeypatch.setattr(
+        study,
+        "run_draws",
+        lambda *args, **kwargs: captured.update(draws=(args, kwargs)) or tmp_path / "report.md",
+    )
+    study.main(["--output_dir", str(tmp_path), "--recording_seeds", "1", "2", "1", "--training_seeds", "7"])
+    args, kwargs = captured["draws"]
+    assert kwargs["recording_seeds"] == [1, 2] and "recording_seed" not in kwargs and args[11] == [7]
     study.main(["--output_dir", str(tmp_path), "--hide_tool_from_step=0", "--hide_tool_windows", "0", "0-20"])
     assert captured["kwargs"]["hide_tool_windows"] == (ToolHiddenWindow(0), ToolHiddenWindow(0, 20))
     for bad in (
@@ -673,9 +716,11 @@ def test_the_study_command_passes_the_training_seeds(monkeypatch, tmp_path):
         "--hide_tool_from_step=-1",
         "--hide_tool_windows=20-10",
         "--initial_areas=balanced",
+        "--recording_seeds=3",  # one draw is --recording_seed's
+        "--recording_seeds 1 2 --recording_seed=1",
     ):
         with pytest.raises(SystemExit):  # a usage error, before anything runs
-            study.main(["--output_dir", str(tmp_path / "new"), bad])
+            study.main(["--output_dir", str(tmp_path / "new"), *bad.split(" ")])
     assert not (tmp_path / "new").exists()
 
 
