@@ -392,11 +392,23 @@ def grid_cell(value: float | None, signed: bool) -> str:
     return f"{value:+.2f}" if signed else f"{value:.2f}"
 
 
+def split_text(split: Mapping[str, Any], unit: str, digits: int) -> str:
+    """`"mean 11.50 ± 0.50 mm (SE); SD from the recording seed 0.71, from the training seed 0.00, left over
+    0.00 mm"` of a `variance_components` result."""
+    f = f".{digits}f"
+    return (
+        f"mean {split['mean']:{f}} ± {split['se']:{f}} {unit} (SE); SD from the recording seed "
+        f"{split['sd_rows']:{f}}, from the training seed {split['sd_columns']:{f}}, left over "
+        f"{split['sd_residual']:{f}} {unit}"
+    )
+
+
 def seed_grid_markdown(runs: Sequence[Mapping[str, Any]]) -> str:
     """Markdown: the mean min distance per (recording seed, training seed) for each model and, for two, their
     difference paired by both seeds; under each grid, the split of its spread over the largest complete grid
     (`variance_components`). `runs`: [{"model", "seeds": (recording seed, training seed), "table"}, ...]."""
     cells: dict[str, dict[tuple[int, int], float]] = {}
+    success: dict[str, dict[tuple[int, int], float]] = {}
     left_out = []
     for run in runs:
         key = run["seeds"]
@@ -405,6 +417,8 @@ def seed_grid_markdown(runs: Sequence[Mapping[str, Any]]) -> str:
             left_out.append(f"{run['model']} {key}")
             continue
         by_seeds[key] = run["table"]["overall"]["min_distance_mm"]["mean"]
+        if "success_rate" in run["table"]["overall"]:
+            success.setdefault(run["model"], {})[key] = 100 * run["table"]["overall"]["success_rate"]
     models = sorted(cells)
     grids = {model: cells[model] for model in models}
     if len(models) == 2:
@@ -432,11 +446,16 @@ def seed_grid_markdown(runs: Sequence[Mapping[str, Any]]) -> str:
         lines += [
             "",
             f"Over recording seeds {' / '.join(map(str, split['rows']))} x training seeds "
-            f"{' / '.join(map(str, split['columns']))}: mean {split['mean']:.2f} ± {split['se']:.2f} mm (SE); "
-            f"SD from the recording seed {split['sd_rows']:.2f}, from the training seed {split['sd_columns']:.2f}, "
-            f"left over {split['sd_residual']:.2f} mm",
-            "",
+            f"{' / '.join(map(str, split['columns']))}: {split_text(split, 'mm', 2)}",
         ]
+        rates = success.get(name, {})
+        rates_split = variance_components({k: rates[k] for k in grid if k in rates})
+        if rates_split is not None and (rates_split["rows"], rates_split["columns"]) == (
+            split["rows"],
+            split["columns"],
+        ):
+            lines.append(f"Success over the same grid: {split_text(rates_split, '%', 1)}")
+        lines.append("")
     if left_out:
         lines.append(
             f"Left out (a seed not found, or a second run with the same seeds): {', '.join(left_out)}"

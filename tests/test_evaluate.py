@@ -310,6 +310,7 @@ def test_seed_table_script_splits_a_grid_of_recording_and_training_seeds(
         "recording seed 0.71, from the training seed 0.00, left over 0.00 mm"
     ) in out
     assert "from the recording seed 0.00, from the training seed 0.71" in out  # tairnn: the training seed
+    assert "Success over the same grid: mean 50.0 ± 0.0 % (SE); SD from the recording" in out
 
 
 def test_closest_approach_finds_where_the_tool_first_rests(load_script):
