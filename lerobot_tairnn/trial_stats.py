@@ -392,12 +392,13 @@ def grid_cell(value: float | None, signed: bool) -> str:
     return f"{value:+.2f}" if signed else f"{value:.2f}"
 
 
-def split_text(split: Mapping[str, Any], unit: str, digits: int) -> str:
+def split_text(split: Mapping[str, Any], unit: str, digits: int, signed: bool = False) -> str:
     """`"mean 11.50 ± 0.50 mm (SE); SD from the recording seed 0.71, from the training seed 0.00, left over
-    0.00 mm"` of a `variance_components` result."""
+    0.00 mm"` of a `variance_components` result (the mean with its sign for a difference)."""
     f = f".{digits}f"
+    mean = format_signed(split["mean"]) if signed else f"{split['mean']:{f}}"
     return (
-        f"mean {split['mean']:{f}} ± {split['se']:{f}} {unit} (SE); SD from the recording seed "
+        f"mean {mean} ± {split['se']:{f}} {unit} (SE); SD from the recording seed "
         f"{split['sd_rows']:{f}}, from the training seed {split['sd_columns']:{f}}, left over "
         f"{split['sd_residual']:{f}} {unit}"
     )
@@ -446,7 +447,7 @@ def seed_grid_markdown(runs: Sequence[Mapping[str, Any]]) -> str:
         lines += [
             "",
             f"Over recording seeds {' / '.join(map(str, split['rows']))} x training seeds "
-            f"{' / '.join(map(str, split['columns']))}: {split_text(split, 'mm', 2)}",
+            f"{' / '.join(map(str, split['columns']))}: {split_text(split, 'mm', 2, signed)}",
         ]
         rates = success.get(name, {})
         rates_split = variance_components({k: rates[k] for k in grid if k in rates})

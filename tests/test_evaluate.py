@@ -311,6 +311,7 @@ def test_seed_table_script_splits_a_grid_of_recording_and_training_seeds(
     ) in out
     assert "from the recording seed 0.00, from the training seed 0.71" in out  # tairnn: the training seed
     assert "Success over the same grid: mean 50.0 ± 0.0 % (SE); SD from the recording" in out
+    assert "1000 / 2000: mean -1.00 ± 0.71 mm (SE)" in out  # the difference's, signed
 
 
 def test_closest_approach_finds_where_the_tool_first_rests(load_script):
