@@ -336,15 +336,8 @@ def complete_grid(cells: Mapping[tuple[Any, Any], float]) -> tuple[list, list]:
     best: tuple[list, list] = ([], [])
     for columns in candidates:
         rows = [r for r, have in columns_of.items() if columns <= have]
-        if (
-            len(rows) >= 2
-            and len(columns) >= 2
-            and (
-                len(rows) * len(columns),
-                len(rows),
-            )
-            > (len(best[0]) * len(best[1]), len(best[0]))
-        ):
+        size = (len(rows) * len(columns), len(rows))  # the most cells, then the most rows
+        if len(rows) >= 2 and len(columns) >= 2 and size > (len(best[0]) * len(best[1]), len(best[0])):
             best = (sorted(rows), sorted(columns))
     return best
 
@@ -410,16 +403,17 @@ def seed_grid_markdown(runs: Sequence[Mapping[str, Any]]) -> str:
     (`variance_components`). `runs`: [{"model", "seeds": (recording seed, training seed), "table"}, ...]."""
     cells: dict[str, dict[tuple[int, int], float]] = {}
     success: dict[str, dict[tuple[int, int], float]] = {}
-    left_out = []
+    keys = [(run["model"], run["seeds"]) for run in runs]
+    # a seed not found, or two runs with the same seeds (other data or settings): no cell to put it in
+    left_out = sorted({f"{m} {k}" for m, k in keys if None in k or keys.count((m, k)) > 1})
     for run in runs:
-        key = run["seeds"]
-        by_seeds = cells.setdefault(run["model"], {})
-        if None in key or key in by_seeds:  # a seed not found, or two runs to choose from
-            left_out.append(f"{run['model']} {key}")
+        model, key = run["model"], run["seeds"]
+        cells.setdefault(model, {})
+        if f"{model} {key}" in left_out:
             continue
-        by_seeds[key] = run["table"]["overall"]["min_distance_mm"]["mean"]
+        cells[model][key] = run["table"]["overall"]["min_distance_mm"]["mean"]
         if "success_rate" in run["table"]["overall"]:
-            success.setdefault(run["model"], {})[key] = 100 * run["table"]["overall"]["success_rate"]
+            success.setdefault(model, {})[key] = 100 * run["table"]["overall"]["success_rate"]
     models = sorted(cells)
     grids = {model: cells[model] for model in models}
     if len(models) == 2:

@@ -312,6 +312,11 @@ def test_seed_table_script_splits_a_grid_of_recording_and_training_seeds(
     assert "from the recording seed 0.00, from the training seed 0.71" in out  # tairnn: the training seed
     assert "Success over the same grid: mean 50.0 ± 0.0 % (SE); SD from the recording" in out
     assert "1000 / 2000: mean -1.00 ± 0.71 mm (SE)" in out  # the difference's, signed
+    monkeypatch.setattr(sys, "argv", ["seed_table.py", "--pair_by", "both", *dirs, dirs[-1]])
+    seed_table.main()  # the same run twice: which to count is not for the table to guess
+    out = capsys.readouterr().out
+    assert "| 2 | 12.00 | 12.00 |" in out and "| 2 | 10.00 | — |" in out
+    assert "Left out (a seed not found, or a second run with the same seeds): tairnn (2, 2000)" in out
 
 
 def test_closest_approach_finds_where_the_tool_first_rests(load_script):
