@@ -48,7 +48,6 @@ count it recorded (15 by default): same recorder, seed and configs, so it is the
 
 import argparse
 import datetime as dt
-import functools
 import logging
 import math
 import shutil
@@ -803,8 +802,9 @@ def write_draws_report(output_dir: Path, rows: list[dict], recording_seeds: Sequ
         + f"; {seeds_text(rows)}.",
         "",
     ]
+    levels = [lv for lv in demo.DISTRACTOR_LEVELS if any(r["distractors"] == lv for r in rows)]
     for n in sorted({r["demos"] for r in rows}):
-        for lv in [lv for lv in demo.DISTRACTOR_LEVELS if any(r["distractors"] == lv for r in rows)]:
+        for lv in levels:
             group = [r for r in rows if r["demos"] == n and r["distractors"] == lv]
             lines += [
                 f"## {n} demonstrations, `{lv}` disturbances",
@@ -868,13 +868,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.recording_seeds is not None and args.recording_seed is not None:
         parser.error("pass either --recording_seed or --recording_seeds, not both")
     demo.setup_logging()
-    study = (
-        run_study
-        if args.recording_seeds is None
-        else functools.partial(run_draws, recording_seeds=list(dict.fromkeys(args.recording_seeds)))
-    )
-    single = {} if args.recording_seeds is not None else {"recording_seed": args.recording_seed}
-    report = study(
+    study_args = (
         args.output_dir,
         args.demos,
         args.levels,
@@ -889,10 +883,12 @@ def main(argv: Sequence[str] | None = None) -> None:
         args.training_seeds,
         train_flags,
         args.constant_query,
-        hide_tool_windows=hide_tool_windows,
-        initial_areas=args.initial_areas,
-        **single,
     )
+    options = {"hide_tool_windows": hide_tool_windows, "initial_areas": args.initial_areas}
+    if args.recording_seeds is None:
+        report = run_study(*study_args, **options, recording_seed=args.recording_seed)
+    else:
+        report = run_draws(*study_args, **options, recording_seeds=list(dict.fromkeys(args.recording_seeds)))
     print(f"wrote {report}")
 
 

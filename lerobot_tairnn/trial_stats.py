@@ -405,11 +405,11 @@ def seed_grid_markdown(runs: Sequence[Mapping[str, Any]]) -> str:
     success: dict[str, dict[tuple[int, int], float]] = {}
     keys = [(run["model"], run["seeds"]) for run in runs]
     # a seed not found, or two runs with the same seeds (other data or settings): no cell to put it in
-    left_out = sorted({f"{m} {k}" for m, k in keys if None in k or keys.count((m, k)) > 1})
+    left_out = {(m, k) for m, k in keys if None in k or keys.count((m, k)) > 1}
     for run in runs:
         model, key = run["model"], run["seeds"]
         cells.setdefault(model, {})
-        if f"{model} {key}" in left_out:
+        if (model, key) in left_out:
             continue
         cells[model][key] = run["table"]["overall"]["min_distance_mm"]["mean"]
         if "success_rate" in run["table"]["overall"]:
@@ -453,7 +453,8 @@ def seed_grid_markdown(runs: Sequence[Mapping[str, Any]]) -> str:
         lines.append("")
     if left_out:
         lines.append(
-            f"Left out (a seed not found, or a second run with the same seeds): {', '.join(left_out)}"
+            "Left out (a seed not found, or a second run with the same seeds): "
+            + ", ".join(sorted(f"{m} {k}" for m, k in left_out))
         )
     return "\n".join(lines).rstrip()
 
