@@ -425,7 +425,7 @@ def seed_grid_markdown(runs: Sequence[Mapping[str, Any]]) -> str:
         recordings = sorted({r for r, _ in grid})
         trainings = sorted({t for _, t in grid})
         lines += [
-            f"{name}, mean min. distance [mm] per recording seed (rows) and training seed (columns):",
+            f"{name.upper()}, mean min. distance [mm] per recording seed (rows) and training seed (columns):",
             "",
             "| Recording seed | " + " | ".join(map(str, trainings)) + " |",
             "|---|" + "---|" * len(trainings),

@@ -303,6 +303,7 @@ def test_seed_table_script_splits_a_grid_of_recording_and_training_seeds(
     seed_table.main()
     out = capsys.readouterr().out
     assert "| Recording seed | 1000 | 2000 |" in out
+    assert "TAIRNN - SARNN, mean min. distance [mm] per recording seed (rows)" in out  # named as in Table I
     assert "| 2 | 12.00 | 12.00 |" in out  # sarnn moves with the recording only
     assert "| 1 | -1.00 | +0.00 |" in out  # tairnn - sarnn
     assert (
