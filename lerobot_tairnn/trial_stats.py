@@ -382,7 +382,7 @@ def variance_components(cells: Mapping[tuple[Any, Any], float]) -> dict[str, Any
 def grid_cell(value: float | None, signed: bool) -> str:
     if value is None:
         return "—"
-    return f"{value:+.2f}" if signed else f"{value:.2f}"
+    return format_signed(value) if signed else f"{value:.2f}"
 
 
 def split_text(split: Mapping[str, Any], unit: str, digits: int, signed: bool = False) -> str:
